@@ -1,0 +1,44 @@
+#include "phenopod/core/cli.h"
+
+#include <cstdio>
+
+#include "phenopod/core/error.h"
+#include "phenopod/core/logging.h"
+
+namespace phenopod {
+
+void AddCommonOptions(CLI::App& app, CommonOptions& options) {
+  app.add_option("--config", options.config_file, "YAML config file (configs/field.yaml, ...); built-in defaults when absent")
+      ->check(CLI::ExistingFile);
+  app.add_option("--set", options.sets, "override one config key, KEY=VALUE (repeatable; keys listed below)")
+      ->type_name("KEY=VALUE");
+  app.add_flag("--force", options.force, "redo the work even when the stage is up to date");
+  app.add_option("--log-level", options.log_level, "trace, debug, info, warn, error or off")
+      ->capture_default_str();
+}
+
+std::vector<std::string> CommandLine(int argc, char** argv) {
+  return std::vector<std::string>(argv, argv + argc);
+}
+
+int RunTool(const std::string& tool,
+            const std::function<int(CLI::App&)>& configure_and_run) {
+  SetupLogging(tool, spdlog::level::info);
+  CLI::App app;
+  app.name(tool);
+  try {
+    return configure_and_run(app);
+  } catch (const CLI::ParseError& e) {
+    // --help and --version are "errors" with exit code 0 in CLI11.
+    const int code = app.exit(e);
+    return code == 0 ? 0 : static_cast<int>(ExitCode::kUsage);
+  } catch (const Error& e) {
+    std::fprintf(stderr, "%s: error: %s\n", tool.c_str(), e.what());
+    return static_cast<int>(e.code());
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "%s: internal error: %s\n", tool.c_str(), e.what());
+    return static_cast<int>(ExitCode::kInternal);
+  }
+}
+
+}  // namespace phenopod

@@ -1,0 +1,42 @@
+#pragma once
+// The reconstruct stage: a scan folder in, WORK/reconstruct/ out (FORMATS.md). Each method
+// (pod SfM + MVS, turntable ICP, ToF/RGB-D ingest) lands with its own issue; until then the
+// stage validates the scan completely and says which method is missing, without writing output.
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "phenopod/core/config.h"
+#include "phenopod/core/json_io.h"
+#include "phenopod/core/scan.h"
+
+namespace phenopod {
+
+struct ReconstructOptions {
+  static constexpr const char* kSection = "reconstruct";
+
+  std::string colmap_binary = "colmap";  // the COLMAP executable; checked at run time (>= 3.8)
+
+  void Declare(OptionSet& s) {
+    s.Add("colmap.binary", &colmap_binary, "COLMAP executable (checked to be >= 3.8 before use)",
+          NonEmpty());
+  }
+  void Check() const { CheckDeclared(*this); }
+};
+
+struct ReconstructRequest {
+  std::filesystem::path scan;  // scan folder or its scan.json
+  std::filesystem::path work;  // WORK; output goes to WORK/reconstruct
+  ReconstructOptions options;
+  std::vector<std::string> command_line;
+  bool force = false;
+};
+
+// Runs the stage. Throws InputError for a bad scan, UsageError for a bad request.
+void RunReconstruct(const ReconstructRequest& request);
+
+// One line describing a validated scan, as `reconstruct validate` prints it.
+std::string DescribeScan(const Scan& scan);
+
+}  // namespace phenopod

@@ -1,0 +1,40 @@
+// `reconstruct`: thin command line over the reconstruct library.
+#include <iostream>
+
+#include "phenopod/core/cli.h"
+#include "phenopod/core/logging.h"
+#include "phenopod/reconstruct/reconstruct.h"
+
+int main(int argc, char** argv) {
+  using namespace phenopod;
+  return RunTool("reconstruct", [&](CLI::App& app) {
+    app.description("Scan folder -> metric plant point cloud in WORK/reconstruct/ (FORMATS.md).");
+    CommonOptions common;
+    ReconstructRequest request;
+    std::string scan, work;
+    app.add_option("--scan", scan, "scan folder (with scan.json), or the scan.json itself");
+    app.add_option("--out", work, "work folder; the stage writes WORK/reconstruct/");
+    AddCommonOptions(app, common);
+    app.footer("Config keys (YAML section 'reconstruct', or --set KEY=VALUE), with defaults:\n" +
+               OptionsHelp<ReconstructOptions>() +
+               "\nExit codes: 0 ok, 1 internal error, 2 usage or config error, 3 bad input data.");
+
+    std::vector<std::string> validate_scans;
+    CLI::App* validate = app.add_subcommand("validate", "check scan folders against FORMATS.md and print a summary of each");
+    validate->add_option("scans", validate_scans, "scan folders or scan.json files")->required();
+
+    app.parse(argc, argv);
+    SetupLogging("reconstruct", ParseLogLevel(common.log_level));
+    if (validate->parsed()) {
+      for (const auto& s : validate_scans) std::cout << DescribeScan(LoadScan(s)) << "\n";
+      return 0;
+    }
+    request.scan = scan;
+    request.work = work;
+    request.options = LoadOptions<ReconstructOptions>(common.config_file, common.sets);
+    request.command_line = CommandLine(argc, argv);
+    request.force = common.force;
+    RunReconstruct(request);
+    return 0;
+  });
+}
