@@ -1,1 +1,39 @@
+include(GoogleTest)
 
+# A GoogleTest executable registered with CTest, one CTest case per TEST.
+function(phenopod_add_test name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;DEPENDS" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES})
+  target_link_libraries(${name} PRIVATE ${ARG_DEPENDS} GTest::gtest GTest::gtest_main)
+  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  phenopod_target_warnings(${name})
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
+    PROPERTIES ENVIRONMENT "PHENOPOD_SOURCE_DIR=${CMAKE_SOURCE_DIR}")
+endfunction()
+
+phenopod_add_test(core_tests
+  SOURCES
+    unit/atomic_file_test.cc
+    unit/config_test.cc
+    unit/json_io_test.cc
+    unit/pcd_test.cc
+    unit/ply_test.cc
+    unit/scan_test.cc
+    unit/stage_test.cc
+  DEPENDS phenopod_core phenopod::pcl)
+
+# The PCL boundary under AddressSanitizer: our code built with our flags (C++17,
+# EIGEN_HAS_CXX17_OVERALIGN=0) and ASan, against Debian's PCL built without it. A mismatch in
+# Eigen's aligned new/delete shows up as an alloc-dealloc mismatch or a bad free.
+add_executable(pcl_boundary_asan_test unit/pcl_boundary_test.cc)
+target_link_libraries(pcl_boundary_asan_test PRIVATE phenopod::pcl GTest::gtest GTest::gtest_main)
+target_compile_options(pcl_boundary_asan_test PRIVATE -fsanitize=address -fno-omit-frame-pointer)
+target_link_options(pcl_boundary_asan_test PRIVATE -fsanitize=address)
+phenopod_target_warnings(pcl_boundary_asan_test)
+add_test(NAME pcl_boundary_asan COMMAND pcl_boundary_asan_test)
+set_tests_properties(pcl_boundary_asan PROPERTIES
+  ENVIRONMENT "ASAN_OPTIONS=detect_leaks=0:alloc_dealloc_mismatch=1:abort_on_error=0")
+
+# Each executable's --help, a usage error and bad input data, with their exit codes.
+add_test(NAME cli_exit_codes
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/exit_codes.sh ${CMAKE_BINARY_DIR}/bin)

@@ -1,0 +1,1 @@
+// Tests for atomic_file (being written).

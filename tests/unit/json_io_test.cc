@@ -1,0 +1,1 @@
+// Tests for json_io (being written).

@@ -1,0 +1,1 @@
+// Tests for pcl_boundary (being written).

@@ -1,0 +1,1 @@
+// Tests for ply (being written).
