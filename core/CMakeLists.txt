@@ -1,6 +1,8 @@
 phenopod_add_library(phenopod_core
   SOURCES
     src/atomic_file.cc
+    src/camera_model.cc
+    src/labels.cc
     src/cli.cc
     src/colmap_tool.cc
     src/config.cc

@@ -29,6 +29,11 @@ add_executable(pcl_boundary_asan_test unit/pcl_boundary_test.cc)
 target_link_libraries(pcl_boundary_asan_test PRIVATE phenopod::pcl GTest::gtest GTest::gtest_main)
 target_compile_options(pcl_boundary_asan_test PRIVATE -fsanitize=address -fno-omit-frame-pointer)
 target_link_options(pcl_boundary_asan_test PRIVATE -fsanitize=address)
+# Under ASan, Eigen stops assuming malloc is 16-byte aligned and switches to its offsetting
+# handmade_aligned_malloc, while Debian's PCL (built without ASan) frees with plain free():
+# a bad free inside RandomSampleConsensus. Pin the setting PCL was built with. Any sanitized
+# target that links PCL needs the same.
+target_compile_definitions(pcl_boundary_asan_test PRIVATE EIGEN_MALLOC_ALREADY_ALIGNED=1)
 phenopod_target_warnings(pcl_boundary_asan_test)
 add_test(NAME pcl_boundary_asan COMMAND pcl_boundary_asan_test)
 set_tests_properties(pcl_boundary_asan PROPERTIES
@@ -37,3 +42,4 @@ set_tests_properties(pcl_boundary_asan PROPERTIES
 # Each executable's --help, a usage error and bad input data, with their exit codes.
 add_test(NAME cli_exit_codes
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/exit_codes.sh ${CMAKE_BINARY_DIR}/bin)
+

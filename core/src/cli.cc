@@ -1,6 +1,7 @@
 #include "phenopod/core/cli.h"
 
 #include <cstdio>
+#include <string>
 
 #include "phenopod/core/error.h"
 #include "phenopod/core/logging.h"
@@ -17,9 +18,39 @@ void AddCommonOptions(CLI::App& app, CommonOptions& options) {
       ->capture_default_str();
 }
 
+std::string ToolFooter(const std::string& section, const std::string& keys_help) {
+  return "Config keys (YAML section '" + section + "', or --set KEY=VALUE), with defaults:\n" + keys_help +
+         "\nExit codes: 0 ok, 1 internal error, 2 usage or config error, 3 bad input data.";
+}
+
 std::vector<std::string> CommandLine(int argc, char** argv) {
   return std::vector<std::string>(argv, argv + argc);
 }
+
+namespace {
+
+// The message as one line, whatever it quotes: a value read from a file may hold line breaks or
+// other control characters, which are written as escapes.
+std::string OneLine(const std::string& text) {
+  std::string out;
+  for (const char ch : text) {
+    const auto c = static_cast<unsigned char>(ch);
+    if (c == '\n') {
+      out += "\\n";
+    } else if (c == '\r') {
+      out += "\\r";
+    } else if ((c < 0x20 && c != '\t') || c == 0x7f) {
+      char escaped[8];
+      std::snprintf(escaped, sizeof escaped, "\\x%02x", c);
+      out += escaped;
+    } else {
+      out += ch;
+    }
+  }
+  return out;
+}
+
+}  // namespace
 
 int RunTool(const std::string& tool,
             const std::function<int(CLI::App&)>& configure_and_run) {
@@ -33,10 +64,10 @@ int RunTool(const std::string& tool,
     const int code = app.exit(e);
     return code == 0 ? 0 : static_cast<int>(ExitCode::kUsage);
   } catch (const Error& e) {
-    std::fprintf(stderr, "%s: error: %s\n", tool.c_str(), e.what());
+    std::fprintf(stderr, "%s: error: %s\n", tool.c_str(), OneLine(e.what()).c_str());
     return static_cast<int>(e.code());
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "%s: internal error: %s\n", tool.c_str(), e.what());
+    std::fprintf(stderr, "%s: internal error: %s\n", tool.c_str(), OneLine(e.what()).c_str());
     return static_cast<int>(ExitCode::kInternal);
   }
 }

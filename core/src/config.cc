@@ -3,9 +3,12 @@
 #include <yaml-cpp/yaml.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstdlib>
+#include <fstream>
 #include <iomanip>
+#include <sstream>
 
 namespace phenopod {
 
@@ -143,8 +146,10 @@ void OptionSet::Add(const std::string& key, bool* field, const std::string& help
   e.type_name = "bool";
   const std::string full = section_ + "." + key;
   e.set_from_text = [field, full](const std::string& text) {
-    if (text == "true" || text == "yes" || text == "on" || text == "1") *field = true;
-    else if (text == "false" || text == "no" || text == "off" || text == "0") *field = false;
+    std::string lower = text;
+    std::transform(lower.begin(), lower.end(), lower.begin(), [](unsigned char c) { return std::tolower(c); });
+    if (lower == "true" || lower == "yes" || lower == "on" || lower == "1") *field = true;
+    else if (lower == "false" || lower == "no" || lower == "off" || lower == "0") *field = false;
     else throw UsageError("config key '" + full + "' = '" + text + "': expected true or false");
   };
   e.value_text = [field]() { return std::string(*field ? "true" : "false"); };
@@ -222,7 +227,8 @@ void OptionSet::ApplyYaml(const YAML::Node& section_node, const std::string& fil
 void OptionSet::Check() const {
   for (const auto& e : entries_) {
     if (!e.valid())
-      throw UsageError("config key '" + FullKey(e) + "' = " + e.value_text() + ": " +
+      throw UsageError("config key '" + FullKey(e) + "' = " +
+                       (e.type_name == "string" ? "'" + e.value_text() + "'" : e.value_text()) + ": " +
                        (e.rule_text.empty() ? "invalid value" : e.rule_text));
   }
 }
@@ -255,32 +261,45 @@ std::string OptionSet::Help() const {
   return s.str();
 }
 
+namespace {
+
+// Applies the set's section of a parsed config document; `name` names it in messages.
+void ApplyConfigRoot(OptionSet& set, const YAML::Node& root, const std::string& name) {
+  if (!root || root.IsNull()) return;
+  if (!root.IsMap()) throw UsageError(name + ": expected a map of sections (" + set.section() + ": ...)");
+  for (const auto& item : root) {
+    const std::string section = item.first.as<std::string>();
+    const auto& known = KnownConfigSections();
+    if (std::find(known.begin(), known.end(), section) == known.end()) {
+      const std::string hint = NearestOf(section, known);
+      throw UsageError(name + ": unknown config section '" + section + "'" + (hint.empty() ? "" : "; " + hint));
+    }
+  }
+  set.ApplyYaml(root[set.section()], name);
+}
+
+YAML::Node ParseYaml(const std::string& text, const std::string& name) {
+  try {
+    return YAML::Load(text);
+  } catch (const YAML::Exception& e) {
+    throw UsageError(name + ": line " + std::to_string(e.mark.line + 1) + ": invalid YAML: " + e.msg);
+  }
+}
+
+}  // namespace
+
+void ApplyConfigText(OptionSet& set, const std::string& yaml_text, const std::string& name) {
+  ApplyConfigRoot(set, ParseYaml(yaml_text, name), name);
+}
+
 void ApplyConfig(OptionSet& set, const std::string& config_file,
                  const std::vector<std::string>& overrides) {
   if (!config_file.empty()) {
-    YAML::Node root;
-    try {
-      root = YAML::LoadFile(config_file);
-    } catch (const YAML::BadFile&) {
-      throw UsageError(config_file + ": cannot open the config file");
-    } catch (const YAML::Exception& e) {
-      throw UsageError(config_file + ": line " + std::to_string(e.mark.line + 1) +
-                       ": invalid YAML: " + e.msg);
-    }
-    if (root && !root.IsNull()) {
-      if (!root.IsMap())
-        throw UsageError(config_file + ": expected a map of sections (" + set.section() + ": ...)");
-      for (const auto& item : root) {
-        const std::string section = item.first.as<std::string>();
-        const auto& known = KnownConfigSections();
-        if (std::find(known.begin(), known.end(), section) == known.end()) {
-          const std::string hint = NearestOf(section, known);
-          throw UsageError(config_file + ": unknown config section '" + section + "'" +
-                           (hint.empty() ? "" : "; " + hint));
-        }
-      }
-      set.ApplyYaml(root[set.section()], config_file);
-    }
+    std::ifstream in(config_file);
+    if (!in) throw UsageError(config_file + ": cannot open the config file");
+    std::stringstream text;
+    text << in.rdbuf();
+    ApplyConfigText(set, text.str(), config_file);
   }
   for (const auto& assignment : overrides) set.SetOverride(assignment);
 }

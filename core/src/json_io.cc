@@ -1,6 +1,8 @@
 #include "phenopod/core/json_io.h"
 
+#include <climits>
 #include <cmath>
+#include <cstdint>
 
 #include "phenopod/core/atomic_file.h"
 #include "phenopod/core/error.h"
@@ -33,8 +35,26 @@ Json ReadJsonFile(const fs::path& path) {
     for (size_t i = 0; i + 1 < e.byte && i < text.size(); ++i) line += text[i] == '\n';
     throw InputError(path, "line " + std::to_string(line) + " (byte " + std::to_string(e.byte) +
                                "): invalid JSON");
+  } catch (const Json::exception& e) {
+    // Not a syntax error but still bad input, e.g. "number overflow parsing '1e999'".
+    std::string what = e.what();
+    const size_t bracket = what.find("] ");
+    if (what.rfind("[json.exception.", 0) == 0 && bracket != std::string::npos) what = what.substr(bracket + 2);
+    throw InputError(path, "invalid JSON: " + what);
   }
 }
+
+namespace {
+// An integer JSON value that fits an int (get<int>() would silently wrap 2^32 + 1 to 1).
+bool IsInt(const Json& v) {
+  if (v.is_number_unsigned()) return v.get<uint64_t>() <= static_cast<uint64_t>(INT_MAX);
+  if (v.is_number_integer()) {
+    const int64_t i = v.get<int64_t>();
+    return i >= INT_MIN && i <= INT_MAX;
+  }
+  return false;
+}
+}  // namespace
 
 void CheckFormatVersion(const Json& doc, const fs::path& path, const std::string& format,
                         int version) {
@@ -46,7 +66,7 @@ void CheckFormatVersion(const Json& doc, const fs::path& path, const std::string
                                DescribeJson(doc["format"]));
   if (!doc.contains("version"))
     throw InputError(path, "field 'version': missing, expected " + std::to_string(version));
-  if (!doc["version"].is_number_integer() || doc["version"].get<int>() != version)
+  if (!IsInt(doc["version"]) || doc["version"].get<int>() != version)
     throw InputError(path, "field 'version': expected " + std::to_string(version) + " (format " +
                                format + "), found " + DescribeJson(doc["version"]));
 }
@@ -58,13 +78,15 @@ Json ReadJsonArtefact(const fs::path& path, const std::string& format, int versi
 }
 
 void WriteJsonAtomic(const fs::path& path, const Json& doc) {
-  WriteFileAtomic(path, doc.dump(2) + "\n");
+  // Strings from the OS (paths, argv) need not be UTF-8: replace bad bytes, never throw.
+  WriteFileAtomic(path, doc.dump(2, ' ', false, Json::error_handler_t::replace) + "\n");
 }
 
 JsonReader::JsonReader(const Json& object, fs::path file, std::string where)
     : object_(object), file_(std::move(file)), where_(std::move(where)) {}
 
 std::string JsonReader::PathOf(const std::string& key) const {
+  if (key.empty()) return where_;  // the object itself
   return where_.empty() ? key : where_ + "." + key;
 }
 
@@ -109,6 +131,7 @@ std::optional<double> JsonReader::OptionalNumber(const std::string& key) const {
 int JsonReader::Integer(const std::string& key) const {
   const Json& v = Raw(key);
   if (!v.is_number_integer()) Fail(key, "an integer", DescribeJson(v));
+  if (!IsInt(v)) Fail(key, "an integer in [" + std::to_string(INT_MIN) + ", " + std::to_string(INT_MAX) + "]", DescribeJson(v));
   return v.get<int>();
 }
 

@@ -204,9 +204,36 @@ PcdCloud ReadPcd(const fs::path& path, const PcdReadOptions& options) {
     }
   }
   const size_t n = static_cast<size_t>(points);
-  cloud.fields.assign(cloud.field_names.size(), std::vector<double>(n));
   const size_t body = pos;
   const size_t remaining = bytes.size() - body;
+  const auto* raw = reinterpret_cast<const unsigned char*>(bytes.data()) + body;
+
+  // Every declared size is checked against the file before the columns are allocated, so a tiny
+  // file declaring a huge cloud fails at once instead of allocating gigabytes first.
+  uint32_t compressed_size = 0, uncompressed_size = 0;
+  if (data == "ascii") {
+    // At least "0 " per value; the file's last value needs no separator after it.
+    const size_t values = n * column_of.size();
+    if (2 * values > remaining + 1)
+      FailLine(path, line_no + 1, "truncated body: " + std::to_string(n) + " points of " + std::to_string(column_of.size()) + " values need at least " + std::to_string(2 * values - 1) + " bytes, " + std::to_string(remaining) + " remain");
+  } else if (data == "binary") {
+    if (remaining < n * point_size)
+      FailByte(path, body, "truncated body: " + std::to_string(n) + " points of " + std::to_string(point_size) + " bytes need " + std::to_string(n * point_size) + " bytes, " + std::to_string(remaining) + " remain");
+  } else {
+    // binary_compressed: two uint32 sizes, then LZF of the fields laid out one after another.
+    if (remaining < 8) FailByte(path, body, "truncated body: missing the compressed block sizes");
+    std::memcpy(&compressed_size, raw, 4);
+    std::memcpy(&uncompressed_size, raw + 4, 4);
+    if (uncompressed_size != n * point_size)
+      FailByte(path, body + 4, "declared uncompressed size " + std::to_string(uncompressed_size) + " does not equal " + std::to_string(n) + " points x " + std::to_string(point_size) + " bytes");
+    if (compressed_size > remaining - 8)
+      FailByte(path, body, "truncated body: compressed block of " + std::to_string(compressed_size) + " bytes, " + std::to_string(remaining - 8) + " remain");
+    // LZF's densest token, a long back reference, is 3 bytes for 264: no stream expands more.
+    constexpr uint64_t kLzfMaxExpansion = 88;
+    if (uncompressed_size > kLzfMaxExpansion * compressed_size)
+      FailByte(path, body, "compressed block of " + std::to_string(compressed_size) + " bytes cannot expand to the declared " + std::to_string(uncompressed_size) + " bytes");
+  }
+  cloud.fields.assign(cloud.field_names.size(), std::vector<double>(n));
 
   if (data == "ascii") {
     std::istringstream in(bytes.substr(body));
@@ -226,11 +253,8 @@ PcdCloud ReadPcd(const fs::path& path, const PcdReadOptions& options) {
     return cloud;
   }
 
-  const auto* raw = reinterpret_cast<const unsigned char*>(bytes.data()) + body;
   std::vector<unsigned char> decompressed;
   if (data == "binary") {
-    if (remaining < n * point_size)
-      FailByte(path, body, "truncated body: " + std::to_string(n) + " points of " + std::to_string(point_size) + " bytes need " + std::to_string(n * point_size) + " bytes, " + std::to_string(remaining) + " remain");
     size_t slot_offset = 0;
     std::vector<size_t> offsets;
     for (const auto& f : fields)
@@ -245,15 +269,7 @@ PcdCloud ReadPcd(const fs::path& path, const PcdReadOptions& options) {
     return cloud;
   }
 
-  // binary_compressed: two uint32 sizes, then LZF of the fields laid out one after another.
-  if (remaining < 8) FailByte(path, body, "truncated body: missing the compressed block sizes");
-  uint32_t compressed_size, uncompressed_size;
-  std::memcpy(&compressed_size, raw, 4);
-  std::memcpy(&uncompressed_size, raw + 4, 4);
-  if (uncompressed_size != n * point_size)
-    FailByte(path, body + 4, "declared uncompressed size " + std::to_string(uncompressed_size) + " does not equal " + std::to_string(n) + " points x " + std::to_string(point_size) + " bytes");
-  if (compressed_size > remaining - 8)
-    FailByte(path, body, "truncated body: compressed block of " + std::to_string(compressed_size) + " bytes, " + std::to_string(remaining - 8) + " remain");
+  // binary_compressed, its sizes checked above.
   decompressed.resize(uncompressed_size);
   const std::string why = LzfDecompress(raw + 8, compressed_size, decompressed.data(), decompressed.size());
   if (!why.empty()) FailByte(path, body + 8, why);

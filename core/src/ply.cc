@@ -194,7 +194,10 @@ class PlyParser {
         min_bytes += p.is_list ? Info(p.count_type).size : Info(p.type).size;
       if (h.body == Body::kAscii) min_bytes = 2 * e.properties.size();  // "0 " per value
       if (min_bytes == 0) continue;
-      if (e.count > remaining / min_bytes)
+      // In ASCII the last value of the file needs no separator after it: n items take at least
+      // n * min_bytes - 1 bytes.
+      const uint64_t available = h.body == Body::kAscii ? remaining + 1 : remaining;
+      if (e.count > available / min_bytes)
         FailLine(e.header_line, "element '" + e.name + "' declares " + std::to_string(e.count) +
                                     " items needing at least " + std::to_string(min_bytes) +
                                     " bytes each, but the body has only " +
@@ -278,7 +281,9 @@ class PlyParser {
         for (size_t i = 0; i < e.properties.size(); ++i)
           if (e.properties[i].is_list && (e.properties[i].name == "vertex_indices" || e.properties[i].name == "vertex_index"))
             face_list = static_cast<int>(i);
-        if (face_list < 0) FailLine(e.header_line, "element 'face' has no 'vertex_indices' list");
+        // An empty face element needs no list (PCL writes "element face 0" with no properties).
+        if (face_list < 0 && e.count > 0)
+          FailLine(e.header_line, "element 'face' has no 'vertex_indices' list");
         cloud.faces.reserve(e.count);
       }
       for (uint64_t item = 0; item < e.count; ++item) {
@@ -296,6 +301,10 @@ class PlyParser {
           const uint64_t count = static_cast<uint64_t>(n);
           if (!ascii && count * Info(p.type).size > bytes_.size() - pos)
             FailByte(count_at, "truncated body: list of " + std::to_string(count) + " items in " + what + " runs past the end of the file");
+          // In ASCII each item after the count takes at least 2 bytes (" 0"). Checked before the
+          // reserve below, so a huge declared length cannot allocate.
+          if (ascii && count > (bytes_.size() - pos) / 2)
+            FailLine(line_, "truncated body: list of " + std::to_string(count) + " items in " + what + " runs past the end of the file");
           std::vector<uint32_t> indices;
           const bool keep = is_face && static_cast<int>(pi) == face_list;
           if (keep) indices.reserve(count);
@@ -494,6 +503,7 @@ void WritePly(const fs::path& path, const PlyCloud& cloud, PlyEncoding encoding)
   header += ascii ? "ascii 1.0\n" : "binary_little_endian 1.0\n";
   header += std::string("comment phenopod ") + ToolVersion() + " (" + GitCommit() + ")\n";
   for (const auto& comment : cloud.comments) {
+    if (comment.rfind("phenopod ", 0) == 0) continue;  // replaced by this writer's own line
     if (comment.find('\n') != std::string::npos) throw InternalError("PLY comment with a newline");
     header += "comment " + comment + "\n";
   }

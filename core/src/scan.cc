@@ -1,9 +1,12 @@
 #include "phenopod/core/scan.h"
 
 #include <algorithm>
+#include <cctype>
+#include <cmath>
 #include <cstdio>
 #include <regex>
 #include <set>
+#include <string_view>
 
 #include "phenopod/core/error.h"
 
@@ -57,7 +60,50 @@ double PositiveNumber(const JsonReader& r, const std::string& key) {
   return v;
 }
 
+// True when `pattern` is safe to hand to printf with one int: exactly one integer conversion
+// (%d, %05d, %i, ...) and otherwise only literal text and "%%". Anything else ("%s", "%n", two
+// conversions, a lone '%') would be undefined behaviour, or never advance.
+bool IsFramePattern(const std::string& pattern) {
+  int conversions = 0;
+  for (size_t i = 0; i < pattern.size(); ++i) {
+    if (pattern[i] != '%') continue;
+    if (++i < pattern.size() && pattern[i] == '%') continue;
+    while (i < pattern.size() && std::string_view("-+ 0#").find(pattern[i]) != std::string_view::npos) ++i;
+    while (i < pattern.size() && std::isdigit(static_cast<unsigned char>(pattern[i]))) ++i;
+    if (i < pattern.size() && pattern[i] == '.') {
+      ++i;
+      while (i < pattern.size() && std::isdigit(static_cast<unsigned char>(pattern[i]))) ++i;
+    }
+    if (i >= pattern.size() || (pattern[i] != 'd' && pattern[i] != 'i')) return false;
+    ++conversions;
+  }
+  return conversions == 1;
+}
+
+// A path as literal text inside a printf pattern.
+std::string EscapePercent(const std::string& text) {
+  std::string out;
+  for (char c : text) {
+    if (c == '%') out += '%';
+    out += c;
+  }
+  return out;
+}
+
+// A calendar date "YYYY-MM-DD".
+bool IsDate(const std::string& text) {
+  static const std::regex kDate("([0-9]{4})-([0-9]{2})-([0-9]{2})");
+  std::smatch m;
+  if (!std::regex_match(text, m, kDate)) return false;
+  const int year = std::stoi(m[1]), month = std::stoi(m[2]), day = std::stoi(m[3]);
+  if (month < 1 || month > 12 || day < 1) return false;
+  static const int kDays[] = {31, 28, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31};
+  const bool leap = (year % 4 == 0 && year % 100 != 0) || year % 400 == 0;
+  return day <= kDays[month - 1] + (month == 2 && leap ? 1 : 0);
+}
+
 // Frame files of a printf pattern ("frames/%05d.png"), from index 0 or 1 up to the first gap.
+// The pattern must have passed IsFramePattern.
 std::vector<fs::path> PatternFrames(const std::string& pattern) {
   std::vector<fs::path> frames;
   char name[4096];
@@ -144,6 +190,9 @@ Rig LoadRig(const fs::path& file) {
     if (c.Has("params")) {
       cam.params = c.Numbers("params", CameraModelParamCount(cam.model));
       if (!((*cam.params)[0] > 0)) c.Fail("params[0]", "a positive focal length", std::to_string((*cam.params)[0]));
+      // PINHOLE and OPENCV start fx fy; the other models have a single f.
+      const bool two_focals = cam.model == CameraModel::kPinhole || cam.model == CameraModel::kOpenCV;
+      if (two_focals && !((*cam.params)[1] > 0)) c.Fail("params[1]", "a positive focal length", std::to_string((*cam.params)[1]));
     }
     cam.pod_from_camera = c.OptionalRigidTransform("pod_from_camera");
     rig.cameras.push_back(std::move(cam));
@@ -170,8 +219,7 @@ Scan LoadScan(const fs::path& folder_or_file) {
   scan.plot = r.String("plot");
   scan.plant = r.String("plant");
   scan.date = r.String("date");
-  static const std::regex kDate("[0-9]{4}-[0-9]{2}-[0-9]{2}");
-  if (!std::regex_match(scan.date, kDate)) r.Fail("date", "a date YYYY-MM-DD", "\"" + scan.date + "\"");
+  if (!IsDate(scan.date)) r.Fail("date", "a date YYYY-MM-DD", "\"" + scan.date + "\"");
   scan.crop = r.String("crop");
 
   const std::string environment = r.String("environment");
@@ -253,7 +301,10 @@ Scan LoadScan(const fs::path& folder_or_file) {
       case ScanKind::kStemVideo: {
         const std::string video = c.String("video");
         if (video.find('%') != std::string::npos) {
-          cap.video = (scan.folder / video).lexically_normal().string();
+          if (!IsFramePattern(video))
+            c.Fail("video", "a video file or a frame pattern with one integer conversion such as %05d (a literal '%' written as %%)", "\"" + video + "\"");
+          // The folder is literal text: escape any '%' in it before it joins the pattern.
+          cap.video = (fs::path(EscapePercent(scan.folder.string())) / video).lexically_normal().string();
           if (PatternFrames(cap.video).empty())
             c.Fail("video", "a frame pattern matching files from index 0 or 1", "\"" + video + "\", which matches no file");
         } else {
@@ -282,7 +333,8 @@ std::vector<fs::path> Scan::ReferencedFiles() const {
     for (const fs::path* p : {&c.color, &c.depth, &c.cloud, &c.encoder, &c.lidar})
       if (!p->empty()) files.push_back(*p);
     if (!c.video.empty()) {
-      if (c.video.find('%') != std::string::npos) {
+      std::error_code ec;
+      if (!fs::is_regular_file(c.video, ec) && IsFramePattern(c.video)) {  // a frame pattern
         for (const auto& f : PatternFrames(c.video)) files.push_back(fs::absolute(f));
       } else {
         files.emplace_back(c.video);

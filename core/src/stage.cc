@@ -20,7 +20,9 @@ fs::path StageMarkerPath(const fs::path& out_dir, const std::string& name) {
   return out_dir / (name + ".json");
 }
 
-std::string ConfigSha256(const Json& config) { return Sha256Hex(config.dump()); }
+std::string ConfigSha256(const Json& config) {
+  return Sha256Hex(config.dump(-1, ' ', false, Json::error_handler_t::replace));
+}
 
 std::string CurrentBinarySha256() {
   static const std::string hash = [] {
@@ -56,7 +58,8 @@ void DiffConfig(const Json& a, const Json& b, const std::string& prefix, std::ve
     }
     return;
   }
-  if (a != b) out->push_back(prefix + " (" + a.dump() + " -> " + b.dump() + ")");
+  const auto text = [](const Json& j) { return j.dump(-1, ' ', false, Json::error_handler_t::replace); };
+  if (a != b) out->push_back(prefix + " (" + text(a) + " -> " + text(b) + ")");
 }
 
 std::string Hostname() {
@@ -79,25 +82,31 @@ std::optional<std::string> WhyStale(const fs::path& marker_file, const std::stri
   } catch (const InputError& e) {
     return std::string("the marker is unreadable: ") + e.what();
   }
-  const Json fingerprint = marker.value("fingerprint", Json::object());
-  if (fingerprint.value("binary_sha256", "") != now.binary_sha256)
-    return std::string("the ") + name + " tool was rebuilt since the last run";
-  if (fingerprint.value("config_sha256", "") != now.config_sha256) {
-    std::vector<std::string> changed;
-    DiffConfig(marker.value("config", Json::object()), now.config, "", &changed);
-    std::string list;
-    for (const auto& c : changed) list += (list.empty() ? "" : ", ") + c;
-    return "the config changed" + (list.empty() ? std::string() : ": " + list);
+  // The marker parsed and has the right format, but it may still be damaged inside (a field of
+  // the wrong type): that too means "run again", never a crash.
+  try {
+    const Json fingerprint = marker.value("fingerprint", Json::object());
+    if (fingerprint.value("binary_sha256", "") != now.binary_sha256)
+      return std::string("the ") + name + " tool was rebuilt since the last run";
+    if (fingerprint.value("config_sha256", "") != now.config_sha256) {
+      std::vector<std::string> changed;
+      DiffConfig(marker.value("config", Json::object()), now.config, "", &changed);
+      std::string list;
+      for (const auto& c : changed) list += (list.empty() ? "" : ", ") + c;
+      return "the config changed" + (list.empty() ? std::string() : ": " + list);
+    }
+    const Json old_inputs = fingerprint.value("inputs", Json::object());
+    for (const auto& item : now.inputs.items()) {
+      if (!old_inputs.contains(item.key())) return "new input " + item.key();
+      if (old_inputs[item.key()] != item.value()) return "input " + item.key() + " changed";
+    }
+    for (const auto& item : old_inputs.items())
+      if (!now.inputs.contains(item.key())) return "input " + item.key() + " is no longer used";
+    for (const auto& output : outputs)
+      if (!fs::exists(out_dir / output, ec)) return "output " + output + " is missing";
+  } catch (const Json::exception& e) {
+    return "the marker is unreadable: " + marker_file.string() + ": " + e.what();
   }
-  const Json old_inputs = fingerprint.value("inputs", Json::object());
-  for (const auto& item : now.inputs.items()) {
-    if (!old_inputs.contains(item.key())) return "new input " + item.key();
-    if (old_inputs[item.key()] != item.value()) return "input " + item.key() + " changed";
-  }
-  for (const auto& item : old_inputs.items())
-    if (!now.inputs.contains(item.key())) return "input " + item.key() + " is no longer used";
-  for (const auto& output : outputs)
-    if (!fs::exists(out_dir / output, ec)) return "output " + output + " is missing";
   return std::nullopt;
 }
 
@@ -132,8 +141,11 @@ bool StageRun::Prepare() {
   if (ec) throw InternalError(spec_.out_dir.string() + ": cannot create the output folder: " + ec.message());
   fs::remove(marker, ec);
   if (ec) throw InternalError(marker.string() + ": cannot remove the old marker: " + ec.message());
-  for (const auto& entry : fs::directory_iterator(spec_.out_dir, ec))
-    if (IsTemporaryArtefactName(entry.path())) fs::remove(entry.path(), ec);
+  // Leftover temporaries of killed writers, in subfolders too (sparse/, stereo/depth_maps/, ...).
+  std::vector<fs::path> leftovers;
+  for (auto it = fs::recursive_directory_iterator(spec_.out_dir, ec); !ec && it != fs::recursive_directory_iterator(); it.increment(ec))
+    if (IsTemporaryArtefactName(it->path())) leftovers.push_back(it->path());
+  for (const auto& leftover : leftovers) fs::remove_all(leftover, ec);
   AddLogFile(spec_.out_dir / (spec_.name + ".log"));
   spdlog::debug("{} {} ({}), config sha256 {}", spec_.name, ToolVersion(), GitCommit(), fingerprint_.config_sha256);
   prepared_ = true;

@@ -15,9 +15,7 @@ int main(int argc, char** argv) {
     app.add_option("--scan", scan, "scan folder (with scan.json), or the scan.json itself");
     app.add_option("--out", work, "work folder; the stage writes WORK/reconstruct/");
     AddCommonOptions(app, common);
-    app.footer("Config keys (YAML section 'reconstruct', or --set KEY=VALUE), with defaults:\n" +
-               OptionsHelp<ReconstructOptions>() +
-               "\nExit codes: 0 ok, 1 internal error, 2 usage or config error, 3 bad input data.");
+    app.footer(ConfigFooter<ReconstructOptions>());
 
     std::vector<std::string> validate_scans;
     CLI::App* validate = app.add_subcommand("validate", "check scan folders against FORMATS.md and print a summary of each");

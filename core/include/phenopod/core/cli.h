@@ -8,6 +8,9 @@
 
 #include <CLI/CLI.hpp>
 
+#include "phenopod/core/config.h"
+#include "phenopod/core/logging.h"
+
 namespace phenopod {
 
 struct CommonOptions {
@@ -27,5 +30,38 @@ std::vector<std::string> CommandLine(int argc, char** argv);
 // 0 ok, 2 usage or config, 3 bad input data, 1 internal. CLI11 parse errors count as usage.
 int RunTool(const std::string& tool,
             const std::function<int(CLI::App&)>& configure_and_run);
+
+// The --help footer of a tool: its config keys with their defaults, and the exit codes.
+std::string ToolFooter(const std::string& section, const std::string& keys_help);
+
+template <class Options>
+std::string ConfigFooter() {
+  return ToolFooter(Options::kSection, OptionsHelp<Options>());
+}
+
+// The whole main of a stage that reads and writes a work folder (`segment --in WORK`,
+// `phenotype --in WORK`): parse, load config, then run(request). Request has the fields
+// work, options, command_line and force.
+template <class Options, class Request>
+int RunWorkStage(const std::string& tool, const std::string& description, int argc, char** argv,
+                 void (*run)(const Request&)) {
+  return RunTool(tool, [&](CLI::App& app) {
+    app.description(description);
+    CommonOptions common;
+    std::string work;
+    app.add_option("--in", work, "work folder holding the completed upstream stage");
+    AddCommonOptions(app, common);
+    app.footer(ConfigFooter<Options>());
+    app.parse(argc, argv);
+    SetupLogging(tool, ParseLogLevel(common.log_level));
+    Request request;
+    request.work = work;
+    request.options = LoadOptions<Options>(common.config_file, common.sets);
+    request.command_line = CommandLine(argc, argv);
+    request.force = common.force;
+    run(request);
+    return 0;
+  });
+}
 
 }  // namespace phenopod

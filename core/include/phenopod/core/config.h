@@ -160,6 +160,9 @@ Options LoadOptions(const std::string& config_file, const std::vector<std::strin
 void ApplyConfig(OptionSet& set, const std::string& config_file,
                  const std::vector<std::string>& overrides);
 
+// Applies the set's section of a YAML document given as text (an embedded preset, say).
+void ApplyConfigText(OptionSet& set, const std::string& yaml_text, const std::string& name);
+
 // ---- template definitions ----
 
 template <class E>
