@@ -9,3 +9,20 @@ segment:
 phenotype:
   nodes:
     radius_expansion: 0.25
+simulate:
+  # Field sorghum at mid-season; `simulate --preset field` starts from this section.
+  plant:
+    base_diameter_m: {min: 0.012, max: 0.028}
+    node_count: {min: 6, max: 14}
+    first_internode_m: {min: 0.04, max: 0.09}
+    internode_growth: {min: 1.04, max: 1.14}
+    insertion_angle_deg: {min: 15, max: 70}
+    leaf_length_m: {min: 0.2, max: 1.0}
+    leaf_max_width_m: {min: 0.03, max: 0.10}
+    droop_deg: {min: 20, max: 100}
+    tiller_probability: 0.3
+  pod:
+    image_width: 1280
+    image_height: 960
+    plant_distance_m: {min: 0.2, max: 0.5}
+    neighbour_plants_per_row: 3

@@ -8,3 +8,17 @@ segment:
 phenotype:
   nodes:
     radius_expansion: 0.25
+simulate:
+  # Young potted sorghum on a turntable; `simulate --preset greenhouse` starts from this section.
+  plant:
+    base_diameter_m: {min: 0.010, max: 0.018}
+    node_count: {min: 6, max: 9}
+    first_internode_m: {min: 0.03, max: 0.05}
+    internode_growth: {min: 1.03, max: 1.10}
+    insertion_angle_deg: {min: 15, max: 60}
+    leaf_length_m: {min: 0.2, max: 0.55}
+    leaf_max_width_m: {min: 0.03, max: 0.06}
+    droop_deg: {min: 20, max: 70}
+    tiller_probability: 0.1
+  pod:
+    neighbour_plants_per_row: 0

@@ -43,3 +43,10 @@ set_tests_properties(pcl_boundary_asan PROPERTIES
 add_test(NAME cli_exit_codes
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/exit_codes.sh ${CMAKE_BINARY_DIR}/bin)
 
+phenopod_add_test(simulate_tests
+  SOURCES
+    unit/render_test.cc
+    unit/plant_test.cc
+    unit/simulate_scan_test.cc
+  DEPENDS phenopod_simulate)
+

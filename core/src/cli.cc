@@ -57,6 +57,8 @@ int RunTool(const std::string& tool,
   SetupLogging(tool, spdlog::level::info);
   CLI::App app;
   app.name(tool);
+  // Options of the tool (--config, --set, ...) may also follow a subcommand.
+  app.fallthrough();
   try {
     return configure_and_run(app);
   } catch (const CLI::ParseError& e) {

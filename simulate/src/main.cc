@@ -1,0 +1,95 @@
+// `simulate`: thin command line over the simulator library.
+#include <cstdio>
+
+#include "phenopod/core/cli.h"
+#include "phenopod/core/logging.h"
+#include "phenopod/simulate/options.h"
+#include "phenopod/simulate/scan_writer.h"
+
+namespace {
+
+using namespace phenopod;
+using namespace phenopod::sim;
+
+void Print(const SimulatedScanSummary& s) {
+  std::printf("%s: %d images, %d gt points, plant height %.3f m, %d phytomers, rendered in %.1f s\n",
+              s.folder.string().c_str(), s.images, s.gt_points, s.plant_height_m, s.phytomers, s.render_seconds);
+}
+
+struct ScanFlags {
+  uint64_t seed = 1;
+  std::string preset;
+  std::string out;
+  ScanIdentity identity;
+};
+
+void AddScanFlags(CLI::App& app, ScanFlags& f, const std::string& default_preset) {
+  f.preset = default_preset;
+  app.add_option("--seed", f.seed, "plant and scene seed; the same seed gives the same bytes")->capture_default_str();
+  app.add_option("--preset", f.preset, "parameter preset: field or greenhouse (configs/*.yaml)")->capture_default_str();
+  app.add_option("--out", f.out, "output folder (a scan folder, or a campaign folder)")->required();
+  app.add_option("--plot", f.identity.plot, "plot id written into scan.json")->capture_default_str();
+  app.add_option("--date", f.identity.date, "acquisition date YYYY-MM-DD written into scan.json")->capture_default_str();
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  return RunTool("simulate", [&](CLI::App& app) {
+    app.description("Synthetic scans with ground truth, in FORMATS.md's scan-folder layout.");
+    app.require_subcommand(1);
+    CommonOptions common;
+    AddCommonOptions(app, common);
+    app.footer(ConfigFooter<SimulateOptions>());
+
+    ScanFlags pod_flags, turntable_flags, campaign_flags;
+    int heights = 3, campaign_heights = 3, plots = 2, plants = 2;
+    std::string campaign_kind = "pod";
+    CLI::App* pod = app.add_subcommand("pod", "a field sensor-pod scan (10 cameras per arm height)");
+    AddScanFlags(*pod, pod_flags, "field");
+    pod->add_option("--heights", heights, "number of arm heights, 10 cm apart")->capture_default_str();
+    CLI::App* turntable = app.add_subcommand("turntable", "a greenhouse turntable RGB-D scan");
+    AddScanFlags(*turntable, turntable_flags, "greenhouse");
+    CLI::App* campaign = app.add_subcommand("campaign", "K plots x P plants, each its own scan folder");
+    AddScanFlags(*campaign, campaign_flags, "field");
+    campaign->add_option("--kind", campaign_kind, "pod or turntable")->check(CLI::IsMember({"pod", "turntable"}))->capture_default_str();
+    campaign->add_option("--plots", plots, "plots")->check(CLI::PositiveNumber)->capture_default_str();
+    campaign->add_option("--plants", plants, "plants per plot")->check(CLI::PositiveNumber)->capture_default_str();
+    campaign->add_option("--heights", campaign_heights, "arm heights of each pod scan")->capture_default_str();
+
+    app.parse(argc, argv);
+    SetupLogging("simulate", ParseLogLevel(common.log_level));
+
+    auto options_for = [&](const ScanFlags& f) { return LoadSimulateOptions(f.preset, common.config_file, common.sets); };
+    auto identity_for = [](ScanFlags f, const std::string& kind) {
+      f.identity.preset = f.preset;
+      f.identity.scan_id = f.identity.plot + "-" + kind + "-s" + std::to_string(f.seed);
+      return f.identity;
+    };
+    if (pod->parsed()) {
+      Print(WritePodScan(options_for(pod_flags), pod_flags.seed, heights, identity_for(pod_flags, "pod"),
+                         pod_flags.out, common.force));
+    } else if (turntable->parsed()) {
+      Print(WriteTurntableScan(options_for(turntable_flags), turntable_flags.seed,
+                               identity_for(turntable_flags, "turntable"), turntable_flags.out, common.force));
+    } else if (campaign->parsed()) {
+      const SimulateOptions options = options_for(campaign_flags);
+      for (int k = 1; k <= plots; ++k) {
+        for (int p = 1; p <= plants; ++p) {
+          char plot[64];
+          std::snprintf(plot, sizeof plot, "%s%03d", campaign_flags.identity.plot.c_str(), k);
+          ScanIdentity id = campaign_flags.identity;
+          id.plot = plot;
+          id.plant = std::to_string(p);
+          id.preset = campaign_flags.preset;
+          id.scan_id = id.plot + "-p" + (p < 10 ? "0" : "") + std::to_string(p) + "-" + id.date;
+          const uint64_t seed = CampaignSeed(campaign_flags.seed, k, p);
+          const auto folder = std::filesystem::path(campaign_flags.out) / id.scan_id;
+          Print(campaign_kind == "pod" ? WritePodScan(options, seed, campaign_heights, id, folder, common.force)
+                                       : WriteTurntableScan(options, seed, id, folder, common.force));
+        }
+      }
+    }
+    return 0;
+  });
+}
