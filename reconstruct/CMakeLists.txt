@@ -1,6 +1,15 @@
 phenopod_add_library(phenopod_reconstruct
-  SOURCES src/reconstruct.cc
-  DEPENDS phenopod_core)
+  SOURCES
+    src/colmap_model.cc
+    src/evaluate.cc
+    src/ingest.cc
+    src/reconstruct.cc
+    src/turntable.cc
+  DEPENDS phenopod_core phenopod::pcl ${OpenCV_LIBS} OpenMP::OpenMP_CXX)
+target_include_directories(phenopod_reconstruct SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 phenopod_add_executable(reconstruct
   SOURCES src/main.cc
   DEPENDS phenopod_reconstruct)
+# GCC 12 reports a false -Warray-bounds inside Eigen's Umeyama (instantiated by PCL's ICP
+# headers) after inlining; it is not our code and -Werror would stop the build.
+set_source_files_properties(src/turntable.cc PROPERTIES COMPILE_OPTIONS -Wno-array-bounds)

@@ -50,3 +50,11 @@ phenopod_add_test(simulate_tests
     unit/simulate_scan_test.cc
   DEPENDS phenopod_simulate)
 
+phenopod_add_test(reconstruct_tests
+  SOURCES
+    unit/colmap_model_test.cc
+    unit/turntable_test.cc
+  DEPENDS phenopod_reconstruct phenopod_simulate)
+
+add_test(NAME sample_turntable_end_to_end
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/sample_turntable.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})

@@ -3,6 +3,7 @@
 
 #include "phenopod/core/cli.h"
 #include "phenopod/core/logging.h"
+#include "phenopod/reconstruct/evaluate.h"
 #include "phenopod/reconstruct/reconstruct.h"
 
 int main(int argc, char** argv) {
@@ -21,10 +22,19 @@ int main(int argc, char** argv) {
     CLI::App* validate = app.add_subcommand("validate", "check scan folders against FORMATS.md and print a summary of each");
     validate->add_option("scans", validate_scans, "scan folders or scan.json files")->required();
 
+    std::string eval_work, eval_gt;
+    CLI::App* evaluate = app.add_subcommand("evaluate", "accuracy and completeness of WORK/reconstruct against SCAN/gt (ETH3D-style)");
+    evaluate->add_option("--in", eval_work, "work folder with a completed reconstruct stage")->required();
+    evaluate->add_option("--gt", eval_gt, "the scan's gt/ folder")->required();
+
     app.parse(argc, argv);
     SetupLogging("reconstruct", ParseLogLevel(common.log_level));
     if (validate->parsed()) {
       for (const auto& s : validate_scans) std::cout << DescribeScan(LoadScan(s)) << "\n";
+      return 0;
+    }
+    if (evaluate->parsed()) {
+      std::cout << EvaluateReconstruction(eval_work, eval_gt).dump(2) << "\n";
       return 0;
     }
     request.scan = scan;

@@ -11,6 +11,7 @@
 #include "phenopod/core/error.h"
 #include "phenopod/core/geometry.h"
 #include "phenopod/core/logging.h"
+#include "phenopod/core/parallel.h"
 #include "phenopod/core/ply.h"
 #include "phenopod/simulate/random.h"
 #include "phenopod/simulate/render.h"
@@ -172,15 +173,14 @@ SimulatedScanSummary WritePodScan(const SimulateOptions& o, uint64_t seed, int h
     std::vector<cv::Mat> images(rig.size()), labels(rig.size());
     // Cameras render in parallel; each image's noise has its own stream, so the bytes do not
     // depend on the thread count.
-#pragma omp parallel for schedule(dynamic, 1)
-    for (int c = 0; c < static_cast<int>(rig.size()); ++c) {
+    ParallelFor(static_cast<int>(rig.size()), [&](int c) {
       const Eigen::Matrix4d world_from_camera = world_from_pod * *rig[c].pod_from_camera;
       const RenderResult render = Render(mesh, IntrinsicsOf(rig[c]), world_from_camera, settings);
       Rng noise = height_rng.Fork(1000 + static_cast<uint64_t>(c));
       images[c] = PodImage(render, gain, o.pod, noise);
       labels[c] = render.label;
       progress.Tick();
-    }
+    });
     Json images_json = Json::object();
     for (size_t c = 0; c < rig.size(); ++c) {
       const std::string image = "images/" + capture + "/" + rig[c].name + ".png";
@@ -249,8 +249,7 @@ SimulatedScanSummary WriteTurntableScan(const SimulateOptions& o, uint64_t seed,
   for (int f = 0; f < frames; ++f)
     true_degrees[f] = f * o.turntable.step_deg + (f == 0 ? 0.0 : jitter.Normal(0, o.turntable.angle_jitter_deg));
   Progress progress("rendering turntable frames", static_cast<size_t>(frames));
-#pragma omp parallel for schedule(dynamic, 1)
-  for (int f = 0; f < frames; ++f) {
+  ParallelFor(frames, [&](int f) {
     const double degrees = true_degrees[f];
     // Render in the plant's frame: the room (bench, backdrop, lamp) turns the other way.
     Mesh mesh = plant_frame;
@@ -268,7 +267,7 @@ SimulatedScanSummary WriteTurntableScan(const SimulateOptions& o, uint64_t seed,
     depths[f] = KinectDepth(render, o.turntable, intrinsics, noise);
     labels[f] = render.label;
     progress.Tick();
-  }
+  });
   progress.Finish();
   summary.render_seconds = Seconds(start);
   for (int f = 0; f < frames; ++f) {

@@ -6,6 +6,8 @@
 #include "phenopod/core/pcd.h"
 
 #include <gtest/gtest.h>
+
+#include "unit/test_support.h"
 #include <pcl/io/pcd_io.h>
 #include <pcl/point_cloud.h>
 #include <pcl/point_types.h>
@@ -64,16 +66,8 @@ class PcdTest : public ::testing::Test {
   fs::path dir_;
 };
 
-void WriteBytes(const fs::path& path, const std::string& bytes) {
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-  ASSERT_TRUE(out.good()) << path;
-}
-
-std::string ReadBytes(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
-}
+using test::ReadBytes;
+using test::WriteBytes;
 
 // Replaces the one occurrence of `from` in `text`; fails the test when there is not exactly one.
 ::testing::AssertionResult ReplaceOnce(std::string* text, const std::string& from, const std::string& to) {

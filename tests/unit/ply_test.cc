@@ -6,6 +6,8 @@
 #include "phenopod/core/ply.h"
 
 #include <gtest/gtest.h>
+
+#include "unit/test_support.h"
 #include <pcl/PolygonMesh.h>
 #include <pcl/conversions.h>
 #include <pcl/io/ply_io.h>
@@ -67,16 +69,8 @@ class PlyTest : public ::testing::Test {
   fs::path dir_;
 };
 
-void WriteBytes(const fs::path& path, const std::string& bytes) {
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-  ASSERT_TRUE(out.good()) << path;
-}
-
-std::string ReadBytes(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
-}
+using test::ReadBytes;
+using test::WriteBytes;
 
 // Header text up to and including "end_header\n".
 std::string HeaderOf(const std::string& bytes) {

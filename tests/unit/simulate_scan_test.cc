@@ -2,6 +2,8 @@
 // truth agrees with what the renderer drew.
 #include <gtest/gtest.h>
 
+#include "unit/test_support.h"
+
 #include <Eigen/Geometry>
 #include <filesystem>
 #include <fstream>
@@ -23,20 +25,7 @@ namespace phenopod::sim {
 namespace {
 namespace fs = std::filesystem;
 
-class TempDir {
- public:
-  TempDir() {
-    path_ = fs::temp_directory_path() / ("phenopod-simtest-" + std::to_string(::getpid()) + "-" +
-                                         ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(path_);
-    fs::create_directories(path_);
-  }
-  ~TempDir() { fs::remove_all(path_); }
-  const fs::path& path() const { return path_; }
-
- private:
-  fs::path path_;
-};
+using test::TempDir;
 
 // Small and quick: the behaviour under test does not depend on the image size.
 SimulateOptions SmallOptions() {

@@ -1,7 +1,8 @@
 #pragma once
-// The reconstruct stage: a scan folder in, WORK/reconstruct/ out (FORMATS.md). Each method
-// (pod SfM + MVS, turntable ICP, ToF/RGB-D ingest) lands with its own issue; until then the
-// stage validates the scan completely and says which method is missing, without writing output.
+// The reconstruct stage: a scan folder in, WORK/reconstruct/ out (FORMATS.md).
+// Methods by scan kind: turntable (ICP fusion of RGB-D frames into cloud.ply), tof and rgbd
+// (ingest into organized frames/*.pcd). The pod method (COLMAP SfM + our MVS) has not landed:
+// for pod scans the stage validates the scan, says so, and writes nothing.
 
 #include <filesystem>
 #include <string>
@@ -10,6 +11,8 @@
 #include "phenopod/core/config.h"
 #include "phenopod/core/json_io.h"
 #include "phenopod/core/scan.h"
+#include "phenopod/reconstruct/ingest.h"
+#include "phenopod/reconstruct/turntable.h"
 
 namespace phenopod {
 
@@ -17,12 +20,20 @@ struct ReconstructOptions {
   static constexpr const char* kSection = "reconstruct";
 
   std::string colmap_binary = "colmap";  // the COLMAP executable; checked at run time (>= 3.8)
+  TurntableOptions turntable;
+  IngestOptions ingest;
 
   void Declare(OptionSet& s) {
     s.Add("colmap.binary", &colmap_binary, "COLMAP executable (checked to be >= 3.8 before use)",
           NonEmpty());
+    turntable.Declare(s);
+    ingest.Declare(s);
   }
-  void Check() const { CheckDeclared(*this); }
+  void Check() const {
+    CheckDeclared(*this);
+    turntable.Check();
+    ingest.Check();
+  }
 };
 
 struct ReconstructRequest {
