@@ -1,11 +1,13 @@
 #pragma once
 // Organized PCD clouds (ToF frames, ingested RGB-D frames): FORMATS.md's `cloud` captures.
 //
-// Our own reader, not pcl::PCDReader: PCL 1.13's reader mmaps the body and trusts the header, so
-// a truncated binary file or a binary_compressed block with a lying size reads past the buffer
-// (tests/unit/pcd_test.cc feeds both). This one checks every size against the file, decodes LZF
-// itself with bounds checks, and names the file and byte offset in every error. Files written by
-// PCL's own writer in all three encodings are read in the tests.
+// Our own reader, not pcl::PCDReader. Measured against PCL 1.13's reader on hostile files: it
+// does reject a truncated body and a corrupt LZF stream, but a binary_compressed header that
+// declares a huge uncompressed size makes it allocate that size first (std::bad_alloc, a crash,
+// under a 4 GB limit), and its errors go to its own log, not to an exception naming the file
+// and offset. This reader checks every size against the file before allocating, decodes LZF
+// with bounds checks, and names the file and byte offset in every error. Files written by PCL's
+// own writer in all three encodings are read in the tests.
 
 #include <cstdint>
 #include <filesystem>

@@ -1,10 +1,11 @@
 #pragma once
 // PLY point clouds and meshes: the artefact format of every stage (FORMATS.md).
 //
-// Written by hand rather than with PCL's or a header-only reader because the contract needs a
-// hostile-input reader (declared counts checked against the file size, every failure naming the
-// file and the byte offset or line) and arbitrary named scalar fields that survive a round trip;
-// pcl::PLYReader accepts truncated bodies silently and maps fields onto fixed point types.
+// Written by hand rather than with PCL's reader because the contract needs a hostile-input
+// reader whose every failure names the file and the byte offset or line, and arbitrary named
+// scalar columns that survive a round trip. Measured: pcl::PLYReader does reject a truncated
+// binary body, but reports it on its own log as "problem parsing header" with no offset, and
+// returns fixed point types or PCLPointCloud2 blobs rather than named typed columns.
 
 #include <cstdint>
 #include <filesystem>
