@@ -58,3 +58,8 @@ phenopod_add_test(reconstruct_tests
 
 add_test(NAME sample_turntable_end_to_end
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/sample_turntable.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
+
+# Campaign runner (scripts/phenopod run, Snakemake 7): reruns, failures.csv, SIGKILL, --dry-run.
+add_test(NAME workflow_campaign
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/workflow/campaign.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
+set_tests_properties(workflow_campaign PROPERTIES LABELS workflow TIMEOUT 300)

@@ -32,4 +32,15 @@ if "$BIN/reconstruct" --scan "$SCENE" --out "$WORK" 2>&1 | grep -q "up to date";
 else
   echo "FAIL second run was not skipped"; fail=1
 fi
+# Bad input: a corrupt depth PNG in a copy of the scene exits 3, names the file, and leaves no
+# reconstruct.json behind (the old one is removed before the work starts).
+cp -r "$SCENE" "$WORK/broken"
+echo "not a png" > "$WORK/broken/depth/t090.png"
+"$BIN/reconstruct" --scan "$WORK/broken" --out "$WORK" --log-level warn 2> "$WORK/broken.err"
+rc=$?
+if [ $rc -eq 3 ] && grep -q "t090.png" "$WORK/broken.err" && [ ! -e "$WORK/reconstruct/reconstruct.json" ]; then
+  echo "ok   corrupt depth PNG: exit 3, file named, no marker left"
+else
+  echo "FAIL corrupt depth PNG: exit $rc, stderr: $(cat "$WORK/broken.err")"; fail=1
+fi
 exit $fail

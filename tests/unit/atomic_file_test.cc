@@ -2,6 +2,8 @@
 // complete new one, never a partial one, even when the writer is killed mid-write.
 
 #include <gtest/gtest.h>
+
+#include "unit/test_support.h"
 #include <signal.h>
 #include <stdlib.h>
 #include <sys/wait.h>
@@ -21,17 +23,9 @@ namespace phenopod {
 namespace {
 namespace fs = std::filesystem;
 
-fs::path MakeTempDir() {
-  std::string pattern = (fs::temp_directory_path() / "phenopod-atomic-test-XXXXXX").string();
-  if (::mkdtemp(pattern.data()) == nullptr) throw std::runtime_error("mkdtemp failed");
-  return fs::path(pattern);
-}
+using test::MakeTempDir;
 
-void WriteText(const fs::path& path, const std::string& text) {
-  fs::create_directories(path.parent_path());
-  std::ofstream out(path, std::ios::binary);
-  out << text;
-}
+using test::WriteText;
 
 std::vector<fs::path> TemporariesIn(const fs::path& dir) {
   std::vector<fs::path> out;

@@ -2,6 +2,8 @@
 // --set parsing, Check() messages, help text and the JSON dump.
 
 #include <gtest/gtest.h>
+
+#include "unit/test_support.h"
 #include <stdlib.h>
 #include <yaml-cpp/yaml.h>
 
@@ -53,11 +55,7 @@ struct TwiceOptions {
   }
 };
 
-fs::path MakeTempDir() {
-  std::string pattern = (fs::temp_directory_path() / "phenopod-config-test-XXXXXX").string();
-  if (::mkdtemp(pattern.data()) == nullptr) throw std::runtime_error("mkdtemp failed");
-  return fs::path(pattern);
-}
+using test::MakeTempDir;
 
 void ExpectContains(const std::string& message, const std::vector<std::string>& parts) {
   for (const auto& part : parts)

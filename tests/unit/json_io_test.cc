@@ -2,6 +2,8 @@
 // its messages, and atomic writing.
 
 #include <gtest/gtest.h>
+
+#include "unit/test_support.h"
 #include <stdlib.h>
 
 #include <filesystem>
@@ -18,11 +20,7 @@ namespace phenopod {
 namespace {
 namespace fs = std::filesystem;
 
-fs::path MakeTempDir() {
-  std::string pattern = (fs::temp_directory_path() / "phenopod-json-test-XXXXXX").string();
-  if (::mkdtemp(pattern.data()) == nullptr) throw std::runtime_error("mkdtemp failed");
-  return fs::path(pattern);
-}
+using test::MakeTempDir;
 
 void WriteText(const fs::path& path, const std::string& text) {
   std::ofstream out(path, std::ios::binary);

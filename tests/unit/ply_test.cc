@@ -49,24 +49,7 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr double kPi = 3.14159265358979323846;
 
 // A fresh folder per test, removed afterwards.
-class PlyTest : public ::testing::Test {
- protected:
-  void SetUp() override {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    std::string name = std::string("phenopod_ply_") + info->test_suite_name() + "_" + info->name() +
-                       "_" + std::to_string(::getpid());
-    std::replace_if(name.begin(), name.end(), [](char c) { return !std::isalnum(static_cast<unsigned char>(c)) && c != '_'; }, '_');
-    dir_ = fs::temp_directory_path() / name;
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  void TearDown() override {
-    std::error_code ignored;
-    fs::remove_all(dir_, ignored);
-  }
-  fs::path Path(const std::string& name) const { return dir_ / name; }
-
-  fs::path dir_;
+class PlyTest : public test::TempDirTest {
 };
 
 using test::ReadBytes;
@@ -91,57 +74,10 @@ std::vector<std::string> Lines(const std::string& text) {
 // contains every one of `reasons`.
 ::testing::AssertionResult ReadFailsWith(const fs::path& path, const std::vector<std::string>& reasons,
                                          const PlyReadOptions& options = {}) {
-  try {
-    ReadPly(path, options);
-  } catch (const InputError& e) {
-    const std::string message = e.what();
-    if (e.file() != path) return ::testing::AssertionFailure() << "InputError names " << e.file() << ": " << message;
-    if (e.code() != ExitCode::kBadInput) return ::testing::AssertionFailure() << "wrong exit code: " << message;
-    if (message.rfind(path.string() + ": ", 0) != 0)
-      return ::testing::AssertionFailure() << "message does not start with the file: " << message;
-    for (const auto& reason : reasons)
-      if (message.find(reason) == std::string::npos)
-        return ::testing::AssertionFailure() << "message lacks '" << reason << "': " << message;
-    return ::testing::AssertionSuccess() << message;
-  } catch (const std::exception& e) {
-    return ::testing::AssertionFailure() << "expected InputError, got " << typeid(e).name() << ": " << e.what();
-  }
-  return ::testing::AssertionFailure() << "expected InputError, ReadPly returned";
+  return test::FailsWithInputError([&] { ReadPly(path, options); }, path, reasons);
 }
 
-// Room for the reader's own allocations (the file, the header, the exception) on top of what
-// the process already maps. A reader that allocates for a declared count before checking it
-// against the file needs gigabytes and gets std::bad_alloc instead.
-constexpr uint64_t kAddressSpaceHeadroom = 512ull << 20;
-
-// Runs `read` with the address space capped at its current size plus kAddressSpaceHeadroom and
-// exits 3 on InputError, 4 on std::bad_alloc, 5 on any other exception and 0 on success. Only
-// ever called inside EXPECT_EXIT, i.e. in a child process, which re-ran the test's SetUp and
-// never reaches TearDown: it removes its own folder `dir` before exiting.
-[[noreturn]] void ReadUnderAddressSpaceCap(const std::function<void()>& read, const fs::path& dir) {
-  std::ifstream statm("/proc/self/statm");
-  uint64_t pages = 0;
-  statm >> pages;
-  const uint64_t limit = pages * static_cast<uint64_t>(::sysconf(_SC_PAGESIZE)) + kAddressSpaceHeadroom;
-  const rlimit cap{limit, limit};
-  int code = 0;
-  if (::setrlimit(RLIMIT_AS, &cap) != 0) {
-    code = 6;
-  } else {
-    try {
-      read();
-    } catch (const InputError&) {
-      code = 3;
-    } catch (const std::bad_alloc&) {
-      code = 4;
-    } catch (...) {
-      code = 5;
-    }
-  }
-  std::error_code ignored;
-  fs::remove_all(dir, ignored);
-  std::_Exit(code);
-}
+using test::ReadUnderAddressSpaceCap;
 
 // Big-endian encoding of one value, for files written by hand.
 template <typename T>

@@ -5,6 +5,8 @@
 // InputError whose message names the file, the field path, what was expected and what was found.
 
 #include <gtest/gtest.h>
+
+#include "unit/test_support.h"
 #include <stdlib.h>
 #include <unistd.h>
 
@@ -24,17 +26,9 @@ namespace phenopod {
 namespace {
 namespace fs = std::filesystem;
 
-fs::path MakeTempDir() {
-  std::string pattern = (fs::temp_directory_path() / "phenopod-scan-test-XXXXXX").string();
-  if (::mkdtemp(pattern.data()) == nullptr) throw std::runtime_error("mkdtemp failed");
-  return fs::path(pattern);
-}
+using test::MakeTempDir;
 
-void WriteText(const fs::path& path, const std::string& text) {
-  fs::create_directories(path.parent_path());
-  std::ofstream out(path, std::ios::binary);
-  out << text;
-}
+using test::WriteText;
 
 void WriteJson(const fs::path& path, const Json& doc) { WriteText(path, doc.dump(2) + "\n"); }
 

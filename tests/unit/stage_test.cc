@@ -1,6 +1,8 @@
 // Tests for the stage framework (core/src/stage.cc): the marker, and the skip and rerun decisions.
 
 #include <gtest/gtest.h>
+
+#include "unit/test_support.h"
 #include <spdlog/sinks/ostream_sink.h>
 #include <stdlib.h>
 
@@ -24,17 +26,9 @@ namespace phenopod {
 namespace {
 namespace fs = std::filesystem;
 
-fs::path MakeTempDir() {
-  std::string pattern = (fs::temp_directory_path() / "phenopod-stage-test-XXXXXX").string();
-  if (::mkdtemp(pattern.data()) == nullptr) throw std::runtime_error("mkdtemp failed");
-  return fs::path(pattern);
-}
+using test::MakeTempDir;
 
-void WriteText(const fs::path& path, const std::string& text) {
-  fs::create_directories(path.parent_path());
-  std::ofstream out(path, std::ios::binary);
-  out << text;
-}
+using test::WriteText;
 
 void ExpectContains(const std::string& message, const std::vector<std::string>& parts) {
   for (const auto& part : parts)
