@@ -63,3 +63,14 @@ add_test(NAME sample_turntable_end_to_end
 add_test(NAME workflow_campaign
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/workflow/campaign.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
 set_tests_properties(workflow_campaign PROPERTIES LABELS workflow TIMEOUT 300)
+
+# The Slurm profile on a one-node Slurm cluster on localhost (root; installs slurm-wlm and munge
+# when missing); matches a local run. Skipped (exit 77) where Slurm cannot be started.
+add_test(NAME workflow_slurm
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/workflow/slurm.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
+set_tests_properties(workflow_slurm PROPERTIES LABELS slurm TIMEOUT 300 SKIP_RETURN_CODE 77)
+
+# Campaign report (scripts/workflow/report.py) in headless Chromium; exit 77 = skipped (no chromium).
+add_test(NAME workflow_report
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/workflow/report.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
+set_tests_properties(workflow_report PROPERTIES LABELS workflow TIMEOUT 180 SKIP_RETURN_CODE 77)

@@ -10,12 +10,7 @@ T=$(mktemp -d /tmp/phenopod-workflow.XXXXXX)
 trap "rm -rf \"$T\"" EXIT; [ -n "${KEEP:-}" ] && trap - EXIT
 cd "$T"
 fails=0
-check() { if eval "$2"; then echo "ok   $1"; else echo "FAIL $1"; fails=$((fails + 1)); fi; }
-tiny() {
-  "$BIN/simulate" turntable --seed "$1" --out "$2" --set turntable.image_width=160 \
-    --set turntable.image_height=120 --set turntable.step_deg=90 --set render.supersample=1 \
-    > /dev/null 2>&1 || { echo "simulate failed"; exit 1; }
-}
+source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"  # check, tiny
 mtime() { stat -c %Y.%y "$1" 2>/dev/null || echo missing; }
 run() { local log=$1; shift; "$PHENOPOD" run "$@" > "$log" 2>&1; echo $? > "$log.rc"; }
 jobs_of() { grep -c "^\[job\] $1 " "$2"; }   # finished jobs of a stage in a run's output
