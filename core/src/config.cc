@@ -231,6 +231,10 @@ void OptionSet::Check() const {
                        (e.type_name == "string" ? "'" + e.value_text() + "'" : e.value_text()) + ": " +
                        (e.rule_text.empty() ? "invalid value" : e.rule_text));
   }
+  for (const auto& constraint : constraints_) {
+    const std::string why = constraint();
+    if (!why.empty()) throw UsageError(why);
+  }
 }
 
 Json OptionSet::ToJson() const {

@@ -5,6 +5,7 @@
 
 #include <Eigen/Geometry>
 #include <cmath>
+#include <map>
 
 #include "phenopod/core/error.h"
 #include "phenopod/core/geometry.h"
@@ -134,25 +135,26 @@ Json EvaluateReconstruction(const fs::path& work, const fs::path& gt_folder) {
   if (fs::exists(cameras_file) && fs::exists(sparse / "images.txt")) {
     const Json truth = ReadJsonArtefact(cameras_file, "phenopod.gt_cameras", 1);
     const SparseModel model = ReadSparseModelText(sparse);
+    std::map<std::string, const SparseImage*> by_name;
+    for (const auto& [id, image] : model.images) by_name[image.name] = &image;
     double max_position = 0, max_angle = 0, sum_position = 0, sum_angle = 0;
     int matched = 0;
     for (const auto& t : truth["images"]) {
       // gt image paths are relative to gt/; the sparse model's names are relative to the scan.
       const fs::path image_path = (fs::absolute(gt_folder) / t["image"].get<std::string>()).lexically_normal();
       const std::string name = image_path.lexically_relative(fs::absolute(gt_folder).parent_path().lexically_normal()).generic_string();
-      for (const auto& [id, image] : model.images) {
-        if (image.name != name) continue;
-        const Eigen::Matrix4d est = image.WorldFromCamera();
-        const Eigen::Matrix4d ref = MatrixFromRowMajor(t["world_from_camera"].get<std::vector<double>>());
-        const double position = (est.topRightCorner<3, 1>() - ref.topRightCorner<3, 1>()).norm();
-        const Eigen::Matrix3d delta = est.topLeftCorner<3, 3>().transpose() * ref.topLeftCorner<3, 3>();
-        const double angle = Eigen::AngleAxisd(delta).angle() * 180.0 / M_PI;
-        max_position = std::max(max_position, position);
-        max_angle = std::max(max_angle, angle);
-        sum_position += position;
-        sum_angle += angle;
-        ++matched;
-      }
+      const auto found = by_name.find(name);
+      if (found == by_name.end()) continue;
+      const Eigen::Matrix4d est = found->second->WorldFromCamera();
+      const Eigen::Matrix4d ref = MatrixFromRowMajor(t["world_from_camera"].get<std::vector<double>>());
+      const double position = (est.topRightCorner<3, 1>() - ref.topRightCorner<3, 1>()).norm();
+      const Eigen::Matrix3d delta = est.topLeftCorner<3, 3>().transpose() * ref.topLeftCorner<3, 3>();
+      const double angle = Eigen::AngleAxisd(delta).angle() * 180.0 / M_PI;
+      max_position = std::max(max_position, position);
+      max_angle = std::max(max_angle, angle);
+      sum_position += position;
+      sum_angle += angle;
+      ++matched;
     }
     if (matched > 0)
       result["poses"] = {{"images", matched}, {"position_error_mean_m", sum_position / matched},

@@ -26,6 +26,7 @@ namespace phenopod {
 void TurntableOptions::Declare(OptionSet& s) {
   s.Add("turntable.min_depth_m", &min_depth_m, "depth readings nearer than this are ignored, m", GreaterThan(0.0));
   s.Add("turntable.max_depth_m", &max_depth_m, "depth readings farther than this are ignored, m", GreaterThan(0.0));
+  s.AddOrdered("turntable.min_depth_m", &min_depth_m, "turntable.max_depth_m", &max_depth_m, /*strict=*/true);
   s.Add("turntable.icp_voxel_m", &icp_voxel_m, "frames are thinned to this voxel size for ICP, m", InRange(0.0005, 0.05));
   s.Add("turntable.icp_max_distance_m", &icp_max_distance_m, "ICP ignores correspondences farther apart, m", InRange(0.001, 0.2));
   s.Add("turntable.icp_iterations", &icp_iterations, "ICP iterations per frame", InRange(1, 1000));
@@ -37,12 +38,7 @@ void TurntableOptions::Declare(OptionSet& s) {
   s.Add("turntable.outlier_sigma", &outlier_sigma, "statistical outlier removal: threshold in sd", InRange(0.1, 10.0));
 }
 
-void TurntableOptions::Check() const {
-  CheckDeclared(*this);
-  if (min_depth_m >= max_depth_m)
-    throw UsageError("config keys 'reconstruct.turntable.min_depth_m' = " + std::to_string(min_depth_m) +
-                     " and 'reconstruct.turntable.max_depth_m' = " + std::to_string(max_depth_m) + ": min must be below max");
-}
+void TurntableOptions::Check() const { CheckDeclared(*this); }
 
 Json TurntableResult::Figures() const {
   Json frames_json = Json::array();
@@ -85,9 +81,11 @@ Cloud::Ptr FrameCloud(const RgbdFrame& f, const Eigen::Matrix4d& world_from_came
       const size_t l = i - 1, rr = i + 1, u = i - f.width, d = i + f.width;
       if (!f.Valid(l) || !f.Valid(rr) || !f.Valid(u) || !f.Valid(d)) continue;
       const Eigen::Vector3d p = at(row, col);
-      Eigen::Vector3d n = (at(row, col + 1) - at(row, col - 1)).cross(at(row + 1, col) - at(row - 1, col));
+      const Eigen::Vector3d across = at(row, col + 1) - at(row, col - 1);
+      const Eigen::Vector3d down = at(row + 1, col) - at(row - 1, col);
       // Neighbours across a depth jump give a meaningless normal: skip such pixels.
-      if ((at(row, col + 1) - at(row, col - 1)).norm() > 0.05 * p.z() || (at(row + 1, col) - at(row - 1, col)).norm() > 0.05 * p.z()) continue;
+      if (across.norm() > 0.05 * p.z() || down.norm() > 0.05 * p.z()) continue;
+      Eigen::Vector3d n = across.cross(down);
       if (n.norm() < 1e-12) continue;
       n.normalize();
       if (n.dot(p) > 0) n = -n;  // towards the camera at the origin
@@ -147,6 +145,10 @@ struct VoxelSum {
 
 }  // namespace
 
+Eigen::Matrix4d NominalWorldFromCamera(const Capture& capture, const RigCamera& camera) {
+  return RotationZ(-*capture.turntable_deg) * *camera.pod_from_camera;
+}
+
 TurntableResult FuseTurntable(const Scan& scan, const TurntableOptions& o) {
   const RigCamera& camera = scan.rig->cameras.front();
   if (!camera.params)
@@ -160,10 +162,9 @@ TurntableResult FuseTurntable(const Scan& scan, const TurntableOptions& o) {
   std::vector<Cloud::Ptr> clouds(scan.captures.size());
   result.world_from_camera.resize(scan.captures.size());
   result.frames.resize(scan.captures.size());
-  // The plant turns by +deg about z; in the plant's frame the camera turns by -deg.
   ParallelFor(static_cast<int>(scan.captures.size()), [&](int k) {
     const Capture& c = scan.captures[k];
-    result.world_from_camera[k] = RotationZ(-*c.turntable_deg) * *camera.pod_from_camera;
+    result.world_from_camera[k] = NominalWorldFromCamera(c, camera);
     clouds[k] = FrameCloud(ReadRgbdFrame(c, intrinsics), result.world_from_camera[k], scan, o);
     result.frames[k].capture = c.id;
     result.frames[k].points = clouds[k]->size();

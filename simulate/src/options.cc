@@ -9,12 +9,7 @@ void AddRange(OptionSet& s, const std::string& key, Range* range, const std::str
               Rule<double> rule) {
   s.Add(key + ".min", &range->min, help + ", lower end", rule);
   s.Add(key + ".max", &range->max, help + ", upper end", rule);
-}
-
-void CheckRange(const std::string& key, const Range& range) {
-  if (range.min > range.max)
-    throw UsageError("config keys '" + key + ".min' = " + std::to_string(range.min) + " and '" +
-                     key + ".max' = " + std::to_string(range.max) + ": min must not exceed max");
+  s.AddOrdered(key + ".min", &range->min, key + ".max", &range->max);
 }
 
 void PlantOptions::Declare(OptionSet& s, const std::string& p) {
@@ -22,6 +17,7 @@ void PlantOptions::Declare(OptionSet& s, const std::string& p) {
   AddRange(s, p + "top_diameter_ratio", &top_diameter_ratio, "stem diameter below the top collar / base diameter", InRange(0.1, 1.0));
   s.Add(p + "node_count.min", &node_count_min, "nodes (collars) on the main stem, lower end", InRange(1, 40));
   s.Add(p + "node_count.max", &node_count_max, "nodes (collars) on the main stem, upper end", InRange(1, 40));
+  s.AddOrdered(p + "node_count.min", &node_count_min, p + "node_count.max", &node_count_max);
   AddRange(s, p + "first_internode_m", &first_internode_m, "length of the lowest internode, m", InRange(0.005, 0.5));
   AddRange(s, p + "internode_growth", &internode_growth, "ratio of each internode to the one below", InRange(0.8, 1.6));
   AddRange(s, p + "stem_lean", &stem_lean, "lateral offset of the stem top / stem height", InRange(0.0, 0.5));
@@ -34,19 +30,6 @@ void PlantOptions::Declare(OptionSet& s, const std::string& p) {
   s.Add(p + "blade_fold", &blade_fold, "V-fold across the midrib, rise per unit half-width", InRange(0.0, 1.0));
   s.Add(p + "whorl_probability", &whorl_probability, "chance of a young whorl at the top", InRange(0.0, 1.0));
   s.Add(p + "tiller_probability", &tiller_probability, "chance of a tiller at the base", InRange(0.0, 1.0));
-}
-
-void PlantOptions::Check(const std::string& p) const {
-  for (const auto& [key, range] : std::initializer_list<std::pair<const char*, const Range*>>{
-           {"base_diameter_m", &base_diameter_m}, {"top_diameter_ratio", &top_diameter_ratio},
-           {"first_internode_m", &first_internode_m}, {"internode_growth", &internode_growth},
-           {"stem_lean", &stem_lean}, {"insertion_angle_deg", &insertion_angle_deg},
-           {"leaf_length_m", &leaf_length_m}, {"leaf_max_width_m", &leaf_max_width_m},
-           {"droop_deg", &droop_deg}, {"twist_deg", &twist_deg}})
-    CheckRange("simulate." + p + key, *range);
-  if (node_count_min > node_count_max)
-    throw UsageError("config keys 'simulate." + p + "node_count.min' = " + std::to_string(node_count_min) +
-                     " and '.max' = " + std::to_string(node_count_max) + ": min must not exceed max");
 }
 
 void PodOptions::Declare(OptionSet& s) {
@@ -70,8 +53,6 @@ void PodOptions::Declare(OptionSet& s) {
   s.Add("pod.neighbour_plants_per_row", &neighbour_plants_per_row, "plants in each adjacent row (0.75 m away)", InRange(0, 20));
 }
 
-void PodOptions::Check() const { CheckRange("simulate.pod.plant_distance_m", plant_distance_m); }
-
 void TurntableOptions::Declare(OptionSet& s) {
   s.Add("turntable.image_width", &image_width, "colour and depth width, px", InRange(32, 4096));
   s.Add("turntable.image_height", &image_height, "colour and depth height, px", InRange(32, 4096));
@@ -91,8 +72,6 @@ void TurntableOptions::Declare(OptionSet& s) {
   s.Add("turntable.noise_sigma_dn", &noise_sigma_dn, "colour noise, 8-bit DN", InRange(0.0, 50.0));
 }
 
-void TurntableOptions::Check() const {}
-
 void SimulateOptions::Declare(OptionSet& s) {
   plant.Declare(s, "plant.");
   pod.Declare(s);
@@ -103,10 +82,7 @@ void SimulateOptions::Declare(OptionSet& s) {
 }
 
 void SimulateOptions::Check() const {
-  CheckDeclared(*this);
-  plant.Check("plant.");
-  pod.Check();
-  turntable.Check();
+  CheckDeclared(*this);  // ranges and min/max pairs are declared with AddOrdered
 }
 
 const std::string& PresetYaml(const std::string& preset) {

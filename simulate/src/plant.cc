@@ -88,7 +88,6 @@ void AddTube(Mesh& mesh, const ShootSpec& s, double z0, double z1, int phytomer,
              Material material) {
   const int rows = std::max(4, static_cast<int>(std::ceil((z1 - z0) / kStemRowSpacing)) + 1);
   const size_t first_vertex = mesh.positions.size();
-  const size_t first_triangle = mesh.triangles.size();
   for (int r = 0; r < rows; ++r) {
     const double z = z0 + (z1 - z0) * r / (rows - 1);
     const double radius = 0.5 * ShootDiameter(s, z);
@@ -102,7 +101,6 @@ void AddTube(Mesh& mesh, const ShootSpec& s, double z0, double z1, int phytomer,
     }
   }
   mesh.AddGrid(static_cast<int>(first_vertex), rows, kStemColumns, label, phytomer, material, /*wrap_cols=*/true);
-  (void)first_triangle;
 }
 
 // A closing cone: the young whorl (rolled leaves) or the bare stem tip.

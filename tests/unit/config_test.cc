@@ -92,6 +92,32 @@ class ConfigTest : public ::testing::Test {
   fs::path dir_;
 };
 
+// A min/max pair declared with AddOrdered checks itself.
+struct OrderedOptions {
+  static constexpr const char* kSection = "simulate";
+  double low = 1.0;
+  double high = 2.0;
+  void Declare(OptionSet& s) {
+    s.Add("band.min", &low, "lower end");
+    s.Add("band.max", &high, "upper end");
+    s.AddOrdered("band.min", &low, "band.max", &high);
+  }
+  void Check() const { CheckDeclared(*this); }
+};
+
+TEST(ConfigOrdered, ReversedPairNamesBothKeysAndValues) {
+  EXPECT_NO_THROW(LoadOptions<OrderedOptions>("", {"band.min=2"}));  // equal ends are allowed
+  try {
+    LoadOptions<OrderedOptions>("", {"band.min=3"});
+    FAIL() << "expected UsageError";
+  } catch (const UsageError& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("'simulate.band.min' = 3"), std::string::npos) << m;
+    EXPECT_NE(m.find("'simulate.band.max' = 2"), std::string::npos) << m;
+    EXPECT_NE(m.find("must be at most"), std::string::npos) << m;
+  }
+}
+
 TEST_F(ConfigTest, Defaults) {
   const TestOptions o = LoadOptions<TestOptions>("", {});
   EXPECT_EQ(o.k_normals, 15);

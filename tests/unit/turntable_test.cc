@@ -88,11 +88,7 @@ TEST(Turntable, IcpUndoesStopAngleErrors) {
   const fs::path folder = MakeTurntableScan(dir.path(), 5, 2.0);
   const Scan scan = LoadScan(folder);
   std::vector<Eigen::Matrix4d> nominal;
-  for (const auto& c : scan.captures) {
-    Eigen::Matrix4d rz = Eigen::Matrix4d::Identity();
-    rz.topLeftCorner<3, 3>() = Eigen::AngleAxisd(-*c.turntable_deg * M_PI / 180, Eigen::Vector3d::UnitZ()).toRotationMatrix();
-    nominal.push_back(rz * *scan.rig->cameras[0].pod_from_camera);
-  }
+  for (const auto& c : scan.captures) nominal.push_back(NominalWorldFromCamera(c, scan.rig->cameras[0]));
   const PoseErrors before = AngleErrors(folder, nominal);
   const PoseErrors after = AngleErrors(folder, FuseTurntable(scan, TurntableOptions{}).world_from_camera);
   EXPECT_LT(after.mean_deg, kIcpMaxMeanErrorFraction * before.mean_deg) << "nominal " << before.mean_deg;

@@ -87,6 +87,12 @@ class OptionSet {
   void Add(const std::string& key, std::string* field, const std::string& help,
            Rule<std::string> rule = AnyValue<std::string>());
 
+  // A rule between two declared options, key_low <= key_high (or < when strict): ranges and
+  // min/max pairs check themselves wherever they are declared.
+  template <class T>
+  void AddOrdered(const std::string& key_low, const T* low, const std::string& key_high,
+                  const T* high, bool strict = false);
+
   // An enum option with named values: no magic integer modes.
   template <class E>
   void AddChoice(const std::string& key, E* field, std::vector<std::pair<std::string, E>> names,
@@ -116,6 +122,8 @@ class OptionSet {
   void AddEntry(OptionEntry entry);
   std::string section_;
   std::vector<OptionEntry> entries_;
+  // Cross-option rules: each returns "" when satisfied, else the message.
+  std::vector<std::function<std::string()>> constraints_;
 };
 
 // Edit distance, for suggestions.
@@ -196,6 +204,19 @@ void OptionSet::AddChoice(const std::string& key, E* field,
   e.value_json = [name_of]() { return Json(name_of()); };
   e.valid = [name_of]() { return name_of() != "<invalid>"; };
   AddEntry(std::move(e));
+}
+
+template <class T>
+void OptionSet::AddOrdered(const std::string& key_low, const T* low, const std::string& key_high,
+                           const T* high, bool strict) {
+  const std::string lo = section_ + "." + key_low, hi = section_ + "." + key_high;
+  constraints_.push_back([=]() -> std::string {
+    if (strict ? *low < *high : !(*high < *low)) return "";
+    std::ostringstream m;
+    m << "config keys '" << lo << "' = " << *low << " and '" << hi << "' = " << *high << ": '"
+      << key_low << "' must be " << (strict ? "below" : "at most") << " '" << key_high << "'";
+    return m.str();
+  });
 }
 
 template <class Options>

@@ -58,4 +58,9 @@ struct TurntableResult {
 
 TurntableResult FuseTurntable(const Scan& scan, const TurntableOptions& options);
 
+// A frame's pose before ICP: the rig calibration (the camera in the turntable frame at angle 0)
+// turned by the capture's nominal angle. The plant turns by +deg about z, so in the plant's
+// frame the camera turns by -deg.
+Eigen::Matrix4d NominalWorldFromCamera(const Capture& capture, const RigCamera& camera);
+
 }  // namespace phenopod

@@ -15,11 +15,9 @@ struct Range {
   double max = 0;
 };
 
-// Declares KEY.min and KEY.max; the rule applies to both ends.
+// Declares KEY.min and KEY.max; the rule applies to both ends, and min <= max is checked.
 void AddRange(OptionSet& s, const std::string& key, Range* range, const std::string& help,
               Rule<double> rule);
-// Throws UsageError naming the key when min > max.
-void CheckRange(const std::string& key, const Range& range);
 
 struct PlantOptions {
   Range base_diameter_m{0.012, 0.028};     // visible stem diameter at the base, sheath included
@@ -40,7 +38,6 @@ struct PlantOptions {
   double tiller_probability = 0.3;
 
   void Declare(OptionSet& s, const std::string& prefix);
-  void Check(const std::string& prefix) const;
 };
 
 struct PodOptions {
@@ -61,7 +58,6 @@ struct PodOptions {
   int neighbour_plants_per_row = 3;        // in each adjacent row, 0.75 m away
 
   void Declare(OptionSet& s);
-  void Check() const;
 };
 
 struct TurntableOptions {
@@ -83,7 +79,6 @@ struct TurntableOptions {
   double noise_sigma_dn = 2.0;             // colour noise
 
   void Declare(OptionSet& s);
-  void Check() const;
 };
 
 struct SimulateOptions {
