@@ -501,7 +501,9 @@ void WritePly(const fs::path& path, const PlyCloud& cloud, PlyEncoding encoding)
   const bool ascii = encoding == PlyEncoding::kAscii;
   std::string header = "ply\nformat ";
   header += ascii ? "ascii 1.0\n" : "binary_little_endian 1.0\n";
-  header += std::string("comment phenopod ") + ToolVersion() + " (" + GitCommit() + ")\n";
+  // The version only: the commit goes into each stage's marker, and a commit in the bytes would
+  // make rebuilt artefacts (sample scenes, simulated scans) differ from commit to commit.
+  header += std::string("comment phenopod ") + ToolVersion() + "\n";
   for (const auto& comment : cloud.comments) {
     if (comment.rfind("phenopod ", 0) == 0) continue;  // replaced by this writer's own line
     if (comment.find('\n') != std::string::npos) throw InternalError("PLY comment with a newline");

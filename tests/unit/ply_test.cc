@@ -218,7 +218,7 @@ TEST_P(PlyRoundTrip, CommentsSurvive) {
   const PlyCloud read = ReadPly(path);
   // The writer adds its own provenance comment first, then the cloud's, in order.
   ASSERT_EQ(read.comments.size(), cloud.comments.size() + 1);
-  EXPECT_EQ(read.comments[0], std::string("phenopod ") + ToolVersion() + " (" + GitCommit() + ")");
+  EXPECT_EQ(read.comments[0], std::string("phenopod ") + ToolVersion());
   for (size_t i = 0; i < cloud.comments.size(); ++i) EXPECT_EQ(read.comments[i + 1], cloud.comments[i]);
 }
 
@@ -263,7 +263,7 @@ TEST_F(PlyTest, WrittenHeaderIsTheClassicForm) {
   const std::vector<std::string> expected = {
       "ply",
       "format binary_little_endian 1.0",
-      std::string("comment phenopod ") + ToolVersion() + " (" + GitCommit() + ")",
+      std::string("comment phenopod ") + ToolVersion(),
       "comment my comment",
       "element vertex 3",
       "property float x",
