@@ -68,7 +68,7 @@ set_tests_properties(workflow_campaign PROPERTIES LABELS workflow TIMEOUT 300)
 # when missing); matches a local run. Skipped (exit 77) where Slurm cannot be started.
 add_test(NAME workflow_slurm
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/workflow/slurm.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
-set_tests_properties(workflow_slurm PROPERTIES LABELS slurm TIMEOUT 300 SKIP_RETURN_CODE 77)
+set_tests_properties(workflow_slurm PROPERTIES LABELS slurm TIMEOUT 600 SKIP_RETURN_CODE 77)
 
 # Campaign report (scripts/workflow/report.py) in headless Chromium; exit 77 = skipped (no chromium).
 add_test(NAME workflow_report

@@ -17,12 +17,19 @@
   is put back, but only if the stage's log is no newer than the copy (nothing ran the stage
   since). The copy is removed before the stage runs and saved again only after it succeeds,
   so a run killed mid-stage leaves no copy to restore: the stage then redoes its work.
+- While COMMAND runs, R/.workflow/status/<scan>.<stage>.running.json says so (start time, host,
+  pid, Slurm job id). It is removed once the final status is written, so one that outlives the
+  run marks a job that died without a result: SIGKILL of this wrapper, a Slurm memory or time
+  limit, a lost node. `scripts/phenopod` turns those into failures once Snakemake is done.
+- SIGTERM (Slurm's time limit, scancel, a shutdown) is passed on to COMMAND and reported as such.
 - Exits with COMMAND's exit code, so Snakemake marks the job failed (and --keep-going goes on).
 """
 import argparse
 import json
 import os
 import shutil
+import signal
+import socket
 import subprocess
 import sys
 import time
@@ -37,6 +44,20 @@ def write_json_atomic(path, data):
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+# Why a stage ended by a signal, as far as this wrapper can tell; scripts/phenopod adds Slurm's
+# own job state where it has one.
+SIGNAL_HINTS = {
+    signal.SIGKILL: "SIGKILL: out of memory, or a resource limit",
+    signal.SIGTERM: "SIGTERM: time limit, scancel or shutdown",
+    signal.SIGINT: "SIGINT: interrupted",
+}
+
+
+def signal_message(signum):
+    hint = SIGNAL_HINTS.get(signum)
+    return "error: killed by signal %d%s" % (signum, " (%s)" % hint if hint else "")
 
 
 def first_error_line(lines):
@@ -87,6 +108,20 @@ def main():
     os.makedirs(os.path.dirname(a.log) or ".", exist_ok=True)
     started = time.time()
     stderr_lines = []
+    running = os.path.join(status_dir, "%s.%s.running.json" % (a.scan_id, a.stage))
+    write_json_atomic(running, {
+        "scan": a.scan_id, "stage": a.stage, "log_path": a.log, "started": started,
+        "host": socket.gethostname(), "pid": os.getpid(),
+        "slurm_job_id": os.environ.get("SLURM_JOB_ID", ""),
+    })
+    proc = None
+
+    def on_sigterm(signum, _frame):
+        if proc is None:
+            sys.exit(128 + signum)  # before the stage started: the .running file reports it
+        if proc.poll() is None:
+            proc.send_signal(signum)  # the stage dies; its exit below reports the signal
+    signal.signal(signal.SIGTERM, on_sigterm)
     with open(a.log, "w", buffering=1) as log:
         log.write("# %s\n" % " ".join(cmd))
         try:
@@ -102,7 +137,7 @@ def main():
                 stderr_lines.append(line.rstrip("\n"))
             code = proc.wait()
             if code < 0:  # killed by a signal: report it as the shell would
-                stderr_lines.append("error: killed by signal %d" % -code)
+                stderr_lines.append(signal_message(-code))
                 log.write(stderr_lines[-1] + "\n")
                 code = 128 - code
         if code == 0:
@@ -121,8 +156,9 @@ def main():
         "scan": a.scan_id, "stage": a.stage, "exit_code": code,
         "first_error_line": first_error_line(stderr_lines) if code else "",
         "log_path": a.log, "seconds": round(time.time() - started, 3),
-        "finished": time.time(),
+        "finished": time.time(), "slurm_job_id": os.environ.get("SLURM_JOB_ID", ""),
     })
+    os.remove(running)
     return code
 
 

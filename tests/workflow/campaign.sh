@@ -10,7 +10,7 @@ T=$(mktemp -d /tmp/phenopod-workflow.XXXXXX)
 trap "rm -rf \"$T\"" EXIT; [ -n "${KEEP:-}" ] && trap - EXIT
 cd "$T"
 fails=0
-source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"  # check, tiny
+source "$SRC/tests/workflow/lib.sh" || exit 1  # check, tiny
 mtime() { stat -c %Y.%y "$1" 2>/dev/null || echo missing; }
 run() { local log=$1; shift; "$PHENOPOD" run "$@" > "$log" 2>&1; echo $? > "$log.rc"; }
 jobs_of() { grep -c "^\[job\] $1 " "$2"; }   # finished jobs of a stage in a run's output
@@ -79,7 +79,11 @@ check "big scan reconstructed" '[ -f $RK ]'
 printf 'reconstruct:\n  turntable:\n    icp_iterations: 30\n' > e.yaml
 setsid "$PHENOPOD" run big --out R2 --config e.yaml --cores 1 > e1.out 2>&1 &
 pg=$!
-for _ in $(seq 300); do [ -f $RK ] || break; sleep 0.1; done   # the stage deletes its marker first
+# Wait until the stage itself is at work: it has logged past the wrapper's command line and
+# deleted its marker (before that, the wrapper may briefly restore the old, still valid one).
+# Slow to start on a loaded machine.
+started() { [ ! -f $RK ] && [ "$(wc -l < R2/logs/$K.reconstruct.log 2>/dev/null || echo 0)" -ge 2 ]; }
+for _ in $(seq 1200); do started && break; sleep 0.1; done
 sleep 1
 kill -KILL -- -$pg; wait $pg 2>/dev/null
 sleep 0.5
@@ -108,6 +112,21 @@ live_in_group() { ps -e -o pgid=,stat= | awk -v g=$pg '$1 == g && $2 !~ /^Z/ { n
 check "no snakemake or stage process left (zombies aside)" "! live_in_group"
 run e2.out big --out R2 --config e.yaml --cores 1
 check "next run redoes it" 'grep -q "^\[job\] reconstruct $K: ok" e2.out && [ -f $RK ] && grep -q "\"icp_iterations\": *30" $RK && complete_ply R2/scans/$K/reconstruct/cloud.ply'
+
+echo "== (e2) a job that dies without a result (as under a Slurm memory or time limit)"
+# segment of A kills its wrapper (run_stage.py) with SIGKILL, so no status is written; segment
+# of B is SIGKILLed itself, which the wrapper sees. Both must land in failures.csv.
+mkdir bin3; for t in reconstruct phenotype simulate; do cp -p "$BIN/$t" bin3/; done
+printf '#!/bin/bash\ncase "$*" in *%s*) kill -9 $PPID; sleep 5;; *) kill -9 $$;; esac\n' "$A" > bin3/segment
+chmod +x bin3/segment
+PHENOPOD_BIN=$T/bin3 run e3.out camp --out R --cores 2
+check "wrapper killed: failure with exit 137 and why" \
+  'grep -q "^$A,segment,137,\"error: the job ended without a result (killed by SIGKILL, a time or memory limit" R/failures.csv'
+check "stage killed: failure with the signal and a hint" \
+  'grep -q "^$B,segment,137,\"error: killed by signal 9 (SIGKILL: out of memory" R/failures.csv'
+check "no running status left behind" '[ -z "$(ls R/.workflow/status/*.running.json 2>/dev/null)" ]'
+check "no segment marker" '[ ! -f R/scans/$A/segment/segment.json ] && [ ! -f R/scans/$B/segment/segment.json ]'
+check "progress reports each (A, B and the scan added in (d))" '[ "$(grep -c "^\[job\] segment .*FAILED exit 137" e3.out)" = 3 ]'
 
 echo "== (f) --dry-run"
 mkdir -p other/sv/gt

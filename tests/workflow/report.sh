@@ -11,7 +11,7 @@ T=$(mktemp -d /tmp/phenopod-report.XXXXXX)
 trap "rm -rf \"$T\"" EXIT; [ -n "${KEEP:-}" ] && trap - EXIT
 cd "$T"
 fails=0
-source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"  # check, tiny
+source "$SRC/tests/workflow/lib.sh" || exit 1  # check, tiny
 
 # -- chromium (Debian package), installed quietly if missing
 CHROME=$(command -v chromium || command -v chromium-browser || true)

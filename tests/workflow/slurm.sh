@@ -83,6 +83,13 @@ SlurmctldLogFile=$T/slurmctld.log
 SlurmdLogFile=$T/slurmd.log
 ReturnToService=2
 MinJobAge=600
+# Limits enforced as on a real cluster, and quickly: memory by polling the job's processes every
+# second, the time limit checked without grace and followed by SIGKILL 5 s after SIGTERM.
+JobAcctGatherType=jobacct_gather/linux
+JobAcctGatherFrequency=1
+JobAcctGatherParams=OverMemoryKill
+OverTimeLimit=0
+KillWait=5
 NodeName=$H NodeAddr=127.0.0.1 CPUs=$C RealMemory=$M State=UNKNOWN
 PartitionName=main Nodes=$H Default=YES MaxTime=INFINITE State=UP
 CONF
@@ -108,7 +115,7 @@ echo "slurm up: node $H idle ($C CPUs, $M MB)"
 # --- the same two tiny scans, run locally and through Slurm
 cd "$T"
 fails=0
-source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"  # check, tiny
+source "$SRC/tests/workflow/lib.sh" || exit 1  # check, tiny
 mkdir camp
 tiny 1 camp/a; tiny 2 camp/b
 
@@ -128,9 +135,31 @@ done
 check "same stage markers" 'diff <(cd L && find scans -name "*.json" | sort) <(cd S && find scans -name "*.json" | sort)'
 check "no job left in the queue" '[ -z "$(timeout 5 squeue -h -o %i 2>/dev/null)" ]'
 
+# --- jobs that Slurm kills: segment of one scan runs past a 1-minute time limit, the other's
+# grows past its memory request. Both must be in failures.csv with Slurm's reason, not hang.
+mkdir bin3; for t in reconstruct phenotype simulate; do cp -p "$BIN/$t" bin3/; done
+cat > bin3/segment <<'SH'
+#!/bin/bash
+case "$*" in
+  *SIM-turntable-s1*) sleep 600;;
+  *) exec /usr/bin/python3 -c "import time; b = b'x' * (2 << 30); time.sleep(120)";;
+esac
+SH
+chmod +x bin3/segment
+printf 'workflow:\n  resources:\n    segment: {runtime: 1, mem_mb: 500}\n' > limits.yaml
+timeout 400 env PHENOPOD_BIN=$T/bin3 "$PHENOPOD" run camp --out S --cores 2 --profile "$PROFILE" \
+  --config limits.yaml > limits.out 2>&1; echo $? > limits.rc
+check "killed jobs: run exits 1" '[ "$(cat limits.rc)" = 1 ]'
+check "time limit: failure with Slurm state TIMEOUT" 'grep -q "^SIM-turntable-s1,segment,.*Slurm job [0-9]*: TIMEOUT" S/failures.csv'
+# With cgroups Slurm says OUT_OF_MEMORY; with proctrack/linuxproc (this test) the job is FAILED
+# and slurmstepd's log line says why.
+check "memory limit: failure with Slurm's reason" 'grep -Eq "^SIM-turntable-s2,segment,.*Slurm job [0-9]*: (OUT_OF_MEMORY|FAILED; .*exceeded memory limit)" S/failures.csv'
+check "no segment marker after a kill" '[ -z "$(ls S/scans/*/segment/segment.json 2>/dev/null)" ]'
+check "no job left in the queue after the kills" '[ -z "$(timeout 5 squeue -h -o %i 2>/dev/null)" ]'
+
 if [ $fails -ne 0 ]; then
   echo "$fails check(s) failed; outputs:"
-  for f in local.out slurm.out S/logs/snakemake.log; do echo "--- $f"; cat "$f"; done
+  for f in local.out slurm.out limits.out S/logs/snakemake.log; do echo "--- $f"; cat "$f"; done
   for f in S/logs/slurm-*.out; do [ -f "$f" ] && { echo "--- $f"; tail -20 "$f"; }; done
   for f in L/failures.csv S/failures.csv; do echo "--- $f"; cat "$f"; done
   exit 1
