@@ -1,11 +1,16 @@
+find_package(SQLite3 REQUIRED)  # reads the image ids from COLMAP's database
 phenopod_add_library(phenopod_reconstruct
   SOURCES
     src/colmap_model.cc
     src/evaluate.cc
+    src/fusion.cc
     src/ingest.cc
+    src/patch_match.cc
+    src/pod.cc
     src/reconstruct.cc
+    src/sfm.cc
     src/turntable.cc
-  DEPENDS phenopod_core phenopod::pcl ${OpenCV_LIBS} OpenMP::OpenMP_CXX)
+  DEPENDS phenopod_core phenopod::pcl ${OpenCV_LIBS} OpenMP::OpenMP_CXX SQLite::SQLite3)
 target_include_directories(phenopod_reconstruct SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 phenopod_add_executable(reconstruct
   SOURCES src/main.cc

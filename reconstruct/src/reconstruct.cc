@@ -90,9 +90,11 @@ void RunReconstruct(const ReconstructRequest& request) {
   spec.force = request.force;
   switch (scan.kind) {
     case ScanKind::kPod:
-      RequireColmap(request.options.colmap_binary);
       // Fail before touching WORK, so nothing there looks complete.
-      throw InternalError("reconstruct: the pod method (SfM + multi-view stereo) is not implemented yet (issue #4); the scan itself is valid");
+      CheckPodScan(scan);
+      RequireColmap(request.options.colmap_binary);
+      spec.outputs = {"cloud.ply", "sparse/cameras.txt", "sparse/images.txt", "sparse/points3D.txt"};
+      break;
     case ScanKind::kStemVideo:
       throw UsageError("stem_video scans are not reconstructed; run `phenotype stem-width --scan " + request.scan.string() + "`");
     case ScanKind::kTurntable:
@@ -105,7 +107,8 @@ void RunReconstruct(const ReconstructRequest& request) {
   }
   StageRun run(spec);
   if (!run.Prepare()) return;
-  if (scan.kind == ScanKind::kTurntable) RunTurntable(scan, run, request.options);
+  if (scan.kind == ScanKind::kPod) RunPod(scan, run, request.options.pod, request.options.colmap_binary);
+  else if (scan.kind == ScanKind::kTurntable) RunTurntable(scan, run, request.options);
   else RunIngest(scan, run, request.options);
 }
 

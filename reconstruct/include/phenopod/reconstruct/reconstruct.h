@@ -1,8 +1,8 @@
 #pragma once
 // The reconstruct stage: a scan folder in, WORK/reconstruct/ out (FORMATS.md).
 // Methods by scan kind: turntable (ICP fusion of RGB-D frames into cloud.ply), tof and rgbd
-// (ingest into organized frames/*.pcd). The pod method (COLMAP SfM + our MVS) has not landed:
-// for pod scans the stage validates the scan, says so, and writes nothing.
+// (ingest into organized frames/*.pcd), pod (COLMAP SfM with the calibrated rig, our CPU
+// PatchMatch MVS and fusion into cloud.ply; pod.h).
 
 #include <filesystem>
 #include <string>
@@ -12,6 +12,7 @@
 #include "phenopod/core/json_io.h"
 #include "phenopod/core/scan.h"
 #include "phenopod/reconstruct/ingest.h"
+#include "phenopod/reconstruct/pod.h"
 #include "phenopod/reconstruct/turntable.h"
 
 namespace phenopod {
@@ -22,17 +23,20 @@ struct ReconstructOptions {
   std::string colmap_binary = "colmap";  // the COLMAP executable; checked at run time (>= 3.8)
   TurntableOptions turntable;
   IngestOptions ingest;
+  PodOptions pod;
 
   void Declare(OptionSet& s) {
     s.Add("colmap.binary", &colmap_binary, "COLMAP executable (checked to be >= 3.8 before use)",
           NonEmpty());
     turntable.Declare(s);
     ingest.Declare(s);
+    pod.Declare(s);
   }
   void Check() const {
     CheckDeclared(*this);
     turntable.Check();
     ingest.Check();
+    pod.Check();
   }
 };
 

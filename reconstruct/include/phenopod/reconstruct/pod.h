@@ -1,0 +1,43 @@
+#pragma once
+// The sensor-pod method of reconstruct: calibrated-rig SfM through COLMAP (sfm.h), our CPU
+// PatchMatch MVS on undistorted images at a reduced scale (patch_match.h), and fusion with
+// cleanup (fusion.h). docs/reconstruct-pod.md describes the options and the measured figures.
+
+#include <string>
+
+#include "phenopod/core/config.h"
+#include "phenopod/core/json_io.h"
+#include "phenopod/core/scan.h"
+#include "phenopod/core/stage.h"
+#include "phenopod/reconstruct/fusion.h"
+#include "phenopod/reconstruct/patch_match.h"
+#include "phenopod/reconstruct/sfm.h"
+
+namespace phenopod {
+
+struct PodOptions {
+  static constexpr const char* kSection = "reconstruct";  // keys under reconstruct.pod
+
+  SfmOptions sfm;
+  // Depth maps are computed on images undistorted and scaled so their longer side is at most
+  // this many pixels (chosen by measuring accuracy against time: docs/reconstruct-pod.md).
+  int max_image_size = 320;
+  // Cameras that get a depth map, comma-separated rig names; "all" = every registered image.
+  std::string depth_cameras = "all";
+  int sources = 4;  // source views per depth map, ranked by shared sparse points
+  PatchMatchOptions mvs;
+  FusionOptions fusion;
+
+  void Declare(OptionSet& s);
+  void Check() const;
+};
+
+// Checks everything that can be checked before work starts (rig calibration, capture poses,
+// every image decodes and has the rig's size): InputError naming the file otherwise.
+void CheckPodScan(const Scan& scan);
+
+// Runs the method into `run`'s folder and completes it. InputError (exit 3, no marker, no cloud)
+// when nothing registers or no consistent depth survives.
+void RunPod(const Scan& scan, StageRun& run, const PodOptions& options, const std::string& colmap_binary);
+
+}  // namespace phenopod

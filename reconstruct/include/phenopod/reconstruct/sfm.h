@@ -1,0 +1,82 @@
+#pragma once
+// Calibrated-rig structure from motion for sensor-pod scans, driven through the `colmap` binary
+// (CPU only: every SIFT step gets use_gpu 0): SIFT with the rig's fixed intrinsics, matching of a
+// pair list restricted to the same and the neighbouring arm heights (never exhaustive), a model
+// with the known poses and the image ids COLMAP's database assigned, point_triangulator, then
+// bundle_adjuster with the intrinsics fixed.
+
+#include <filesystem>
+#include <map>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "phenopod/core/config.h"
+#include "phenopod/core/json_io.h"
+#include "phenopod/core/scan.h"
+#include "phenopod/reconstruct/colmap_model.h"
+
+namespace phenopod {
+
+// Which cameras of neighbouring heights are matched against each other.
+enum class CrossHeightPairs {
+  kSameCamera,  // each camera with itself one height up: enough to tie heights together
+  kAll,         // every camera with every camera of the neighbouring heights
+};
+
+struct SfmOptions {
+  static constexpr const char* kSection = "reconstruct";  // keys under reconstruct.pod.sfm
+
+  int max_features = 4096;            // SIFT features per image
+  CrossHeightPairs cross_height = CrossHeightPairs::kSameCamera;
+  int min_triangulated = 40;          // an image with fewer triangulated features is unregistered
+  bool refine_poses = false;          // dense stage uses the bundle-adjusted poses (else the rig's)
+  int threads = 2;                    // COLMAP's SIFT and matching threads
+
+  void Declare(OptionSet& s);
+  void Check() const;
+};
+
+struct SfmImage {
+  std::string name;        // relative to the scan's image root, e.g. "h00/cam03.png"
+  std::string capture;     // "h00"
+  std::string camera;      // "cam03"
+  std::filesystem::path file;
+  int image_id = 0;        // COLMAP's database id
+  Eigen::Matrix4d nominal_world_from_camera = Eigen::Matrix4d::Identity();
+  Eigen::Matrix4d refined_world_from_camera = Eigen::Matrix4d::Identity();
+  int features = 0;
+  int triangulated = 0;
+  bool registered = false;
+  std::string reason;      // why not registered
+  double moved_mm = 0;     // refined vs nominal camera centre
+  double turned_deg = 0;   // refined vs nominal orientation
+};
+
+struct SfmResult {
+  std::vector<SfmImage> images;
+  SparseModel model;        // after bundle adjustment, ids as in the database
+  std::map<std::string, double> seconds;  // per step
+  size_t pairs = 0, verified_pairs = 0;
+  double ba_initial_px = 0, ba_final_px = 0;
+  Json Figures() const;
+};
+
+// Image names are relative to `image_root`. `work` receives the database and COLMAP's logs.
+// InputError when nothing can be triangulated (no overlap). Needs a calibrated rig and a pose per
+// capture (world_from_pod, or arm_height_m with the default pod orientation).
+SfmResult CalibratedSfm(const Scan& scan, const std::filesystem::path& image_root,
+                        const std::filesystem::path& work, const std::string& colmap_binary,
+                        const SfmOptions& options);
+
+// The nominal pose of a pod camera: world_from_pod * pod_from_camera. A capture without
+// world_from_pod but with arm_height_m gets the default mount (pod looking along +y, its y axis
+// down, at z = arm_height_m; docs/reconstruct-pod.md).
+Eigen::Matrix4d PodWorldFromCamera(const Capture& capture, const RigCamera& camera);
+
+// Runs argv[0] with the arguments, stdout and stderr appended to `log`. InternalError naming the
+// command and the last lines of the log on failure.
+void RunLoggedCommand(const std::vector<std::string>& argv, const std::filesystem::path& log);
+
+}  // namespace phenopod

@@ -1,0 +1,330 @@
+#include "phenopod/reconstruct/pod.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <set>
+#include <sstream>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "phenopod/core/camera_model.h"
+#include "phenopod/core/error.h"
+#include "phenopod/core/logging.h"
+#include "phenopod/core/parallel.h"
+#include "phenopod/core/ply.h"
+
+namespace phenopod {
+namespace fs = std::filesystem;
+
+void PodOptions::Declare(OptionSet& s) {
+  sfm.Declare(s);
+  s.Add("pod.max_image_size", &max_image_size, "depth maps are computed at this longer image side, px (images are undistorted and scaled down)", InRange(64, 8192));
+  s.Add("pod.depth_cameras", &depth_cameras, "rig cameras that get a depth map, comma-separated, or 'all'", NonEmpty());
+  s.Add("pod.sources", &sources, "source views per depth map (ranked by shared sparse points)", InRange(1, 32));
+  mvs.Declare(s);
+  fusion.Declare(s);
+}
+
+void PodOptions::Check() const {
+  CheckDeclared(*this);
+  sfm.Check();
+  mvs.Check();
+  fusion.Check();
+}
+
+namespace {
+
+// Nothing nearer than this to a pod camera can be in focus or matched.
+constexpr double kMinSearchDepth = 0.03;
+
+double Since(std::chrono::steady_clock::time_point t) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+}
+
+fs::path CommonFolder(const std::vector<fs::path>& files) {
+  fs::path common = files.front().parent_path();
+  for (const auto& f : files) {
+    while (!common.empty()) {
+      const auto rel = fs::relative(f, common);
+      if (!rel.empty() && *rel.begin() != "..") break;
+      common = common.parent_path();
+    }
+  }
+  return common;
+}
+
+std::set<std::string> CameraList(const std::string& text) {
+  std::set<std::string> out;
+  std::stringstream s(text);
+  for (std::string item; std::getline(s, item, ',');) {
+    item.erase(0, item.find_first_not_of(" \t"));
+    item.erase(item.find_last_not_of(" \t") + 1);
+    if (!item.empty()) out.insert(item);
+  }
+  return out;
+}
+
+// The image undistorted to PINHOLE at `scale`, grey float. The source is low-passed first when
+// scaling down, so the bilinear remap does not alias.
+MvsView Undistort(const cv::Mat& grey8, const CameraIntrinsics& camera, double scale) {
+  cv::Mat source;
+  grey8.convertTo(source, CV_32F);
+  if (scale < 0.99) {
+    const double sigma = 0.5 * std::sqrt(1.0 / (scale * scale) - 1.0);
+    cv::GaussianBlur(source, source, cv::Size(0, 0), sigma, sigma, cv::BORDER_REPLICATE);
+  }
+  MvsView v;
+  const int w = static_cast<int>(std::lround(camera.width * scale)), h = static_cast<int>(std::lround(camera.height * scale));
+  v.fx = camera.fx() * scale;
+  v.fy = camera.fy() * scale;
+  v.cx = camera.cx() * scale;
+  v.cy = camera.cy() * scale;
+  cv::Mat map_x(h, w, CV_32F), map_y(h, w, CV_32F);
+  for (int y = 0; y < h; ++y) {
+    for (int x = 0; x < w; ++x) {
+      const Eigen::Vector2d normalized((x + 0.5 - v.cx) / v.fx, (y + 0.5 - v.cy) / v.fy);
+      const Eigen::Vector2d d = Distort(camera, normalized);
+      // COLMAP pixel centres are at +0.5, OpenCV's at integers.
+      map_x.at<float>(y, x) = static_cast<float>(camera.fx() * d.x() + camera.cx() - 0.5);
+      map_y.at<float>(y, x) = static_cast<float>(camera.fy() * d.y() + camera.cy() - 0.5);
+    }
+  }
+  cv::remap(source, v.grey, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
+  return v;
+}
+
+}  // namespace
+
+void CheckPodScan(const Scan& scan) {
+  if (!scan.rig->calibrated())
+    throw InternalError("reconstruct: the uncalibrated pod mode (COLMAP mapper, then scale and gravity from the rig and the arm) "
+                        "is not implemented yet (issue #4); " + scan.rig->file.string() + " lacks params or pod_from_camera");
+  for (const auto& capture : scan.captures) {
+    if (!capture.world_from_pod && !capture.arm_height_m)
+      throw InputError(scan.file, "capture '" + capture.id + "' has neither world_from_pod nor arm_height_m: the calibrated pod "
+                                  "mode needs one of them to place the rig in the world");
+    for (const auto& [camera_name, file] : capture.images) {
+      const RigCamera* camera = scan.rig->Find(camera_name);
+      const cv::Mat image = cv::imread(file.string(), cv::IMREAD_UNCHANGED);
+      if (image.empty()) throw InputError(file, "cannot be decoded as an image (corrupt, truncated, or not PNG/JPEG)");
+      if (image.cols != camera->width || image.rows != camera->height)
+        throw InputError(file, "is " + std::to_string(image.cols) + "x" + std::to_string(image.rows) + " but " +
+                                   scan.rig->file.filename().string() + " says camera '" + camera_name + "' is " +
+                                   std::to_string(camera->width) + "x" + std::to_string(camera->height));
+      if (image.depth() != CV_8U) throw InputError(file, "is not an 8-bit image (the pod's images are 8-bit grey or RGB)");
+    }
+  }
+}
+
+void RunPod(const Scan& scan, StageRun& run, const PodOptions& o, const std::string& colmap) {
+  const auto start = std::chrono::steady_clock::now();
+  Json warnings = Json::array();
+  std::vector<fs::path> files;
+  for (const auto& c : scan.captures)
+    for (const auto& [name, file] : c.images) files.push_back(file);
+  const fs::path image_root = CommonFolder(files);
+
+  // 1. SfM with the known rig.
+  SfmResult sfm = CalibratedSfm(scan, image_root, run.Output("sfm"), colmap, o.sfm);
+  for (const auto& image : sfm.images)
+    if (!image.registered) spdlog::warn("image {} not registered: {}", image.name, image.reason);
+
+  // Heights with fewer than two usable images are skipped.
+  std::map<std::string, int> registered_per_capture;
+  for (const auto& image : sfm.images) registered_per_capture[image.capture] += image.registered ? 1 : 0;
+  Json heights = Json::array();
+  std::set<std::string> usable_captures;
+  for (const auto& capture : scan.captures) {
+    const int n = registered_per_capture[capture.id];
+    Json h = {{"capture", capture.id}, {"registered", n}, {"images", capture.images.size()}};
+    if (n < 2) {
+      const std::string w = "height " + capture.id + ": only " + std::to_string(n) + " registered image(s); skipped (two views are needed)";
+      spdlog::warn("{}", w);
+      warnings.push_back(w);
+      h["skipped"] = true;
+    } else {
+      usable_captures.insert(capture.id);
+      h["skipped"] = false;
+    }
+    heights.push_back(h);
+  }
+  if (usable_captures.empty())
+    throw InputError(scan.file, "no arm height has two registered images (" + std::to_string(sfm.model.points.size()) +
+                                    " points triangulated from " + std::to_string(sfm.verified_pairs) +
+                                    " verified image pairs): the images do not overlap, or carry too little texture; nothing was reconstructed");
+  WriteSparseModelText(run.Output("sparse"), sfm.model);
+
+  // 2. Views for MVS: undistorted, scaled, with a depth range from the sparse points.
+  const auto t_views = std::chrono::steady_clock::now();
+  const std::set<std::string> depth_cameras = CameraList(o.depth_cameras);
+  const bool all_cameras = depth_cameras.count("all") > 0;
+  std::map<std::string, size_t> capture_index;
+  for (size_t k = 0; k < scan.captures.size(); ++k) capture_index[scan.captures[k].id] = k;
+  std::map<int, size_t> by_id;
+  for (size_t k = 0; k < sfm.images.size(); ++k) by_id[sfm.images[k].image_id] = k;
+
+  const size_t n = sfm.images.size();
+  std::vector<MvsView> views(n);
+  std::vector<bool> usable(n, false), reference(n, false);
+  for (size_t k = 0; k < n; ++k) {
+    const SfmImage& image = sfm.images[k];
+    usable[k] = image.registered && usable_captures.count(image.capture);
+    reference[k] = usable[k] && (all_cameras || depth_cameras.count(image.camera));
+  }
+  // Shared sparse points between images rank the source views.
+  std::vector<std::map<size_t, int>> shared(n);
+  for (const auto& [id, point] : sfm.model.points) {
+    std::vector<size_t> seen;
+    for (const auto& e : point.track)
+      if (by_id.count(e.image_id)) seen.push_back(by_id[e.image_id]);
+    std::sort(seen.begin(), seen.end());
+    seen.erase(std::unique(seen.begin(), seen.end()), seen.end());
+    for (size_t a : seen)
+      for (size_t b : seen)
+        if (a != b) ++shared[a][b];
+  }
+  std::vector<std::vector<int>> sources(n);
+  std::vector<bool> needed(n, false);
+  for (size_t k = 0; k < n; ++k) {
+    if (!reference[k]) continue;
+    std::vector<std::pair<int, size_t>> ranked;
+    for (const auto& [other, count] : shared[k]) {
+      if (!usable[other] || count < 10) continue;
+      const auto gap = std::abs(static_cast<long>(capture_index[sfm.images[k].capture]) - static_cast<long>(capture_index[sfm.images[other].capture]));
+      if (gap > 1) continue;
+      ranked.push_back({-count, other});
+    }
+    std::sort(ranked.begin(), ranked.end());
+    for (size_t r = 0; r < ranked.size() && static_cast<int>(r) < o.sources; ++r) sources[k].push_back(static_cast<int>(ranked[r].second));
+    if (sources[k].empty()) {
+      const std::string w = "image " + sfm.images[k].name + ": no source view shares 10 sparse points; no depth map";
+      spdlog::warn("{}", w);
+      warnings.push_back(w);
+      reference[k] = false;
+      continue;
+    }
+    needed[k] = true;
+    for (int s : sources[k]) needed[static_cast<size_t>(s)] = true;
+  }
+  std::map<int, CameraIntrinsics> cameras;
+  for (const auto& [id, c] : sfm.model.cameras) cameras[id] = c.intrinsics;
+  int depth_width = 0, depth_height = 0;
+  ParallelFor(static_cast<int>(n), [&](int k) {
+    if (!needed[static_cast<size_t>(k)]) return;
+    const SfmImage& image = sfm.images[static_cast<size_t>(k)];
+    const SparseImage& s = sfm.model.images.at(image.image_id);
+    const CameraIntrinsics& camera = cameras.at(s.camera_id);
+    const double scale = std::min(1.0, static_cast<double>(o.max_image_size) / std::max(camera.width, camera.height));
+    const cv::Mat grey = cv::imread(image.file.string(), cv::IMREAD_GRAYSCALE);
+    if (grey.empty()) throw InputError(image.file, "cannot be decoded as an image");
+    MvsView v = Undistort(grey, camera, scale);
+    const Eigen::Matrix4d world_from_camera = o.sfm.refine_poses ? image.refined_world_from_camera : image.nominal_world_from_camera;
+    const Eigen::Matrix4d camera_from_world = world_from_camera.inverse();
+    v.camera_from_world_r = camera_from_world.topLeftCorner<3, 3>();
+    v.camera_from_world_t = camera_from_world.topRightCorner<3, 1>();
+    std::vector<double> depths;
+    for (size_t p = 0; p < s.point3d_ids.size(); ++p) {
+      if (s.point3d_ids[p] < 0) continue;
+      const Eigen::Vector3d x = v.camera_from_world_r * sfm.model.points.at(s.point3d_ids[p]).xyz + v.camera_from_world_t;
+      if (x.z() > 0) depths.push_back(x.z());
+    }
+    // The search range: the workspace box as this camera sees it (the cloud is cropped to it
+    // anyway), else the sparse points' depths with a wide margin: leaves near the pod carry few
+    // SIFT features, so the sparse range alone misses them (measured: most of the plant lost).
+    if (scan.workspace) {
+      double lo = 1e9, hi = 0;
+      for (int corner = 0; corner < 8; ++corner) {
+        const Eigen::Vector3d w((corner & 1) ? scan.workspace->max.x() : scan.workspace->min.x(),
+                                (corner & 2) ? scan.workspace->max.y() : scan.workspace->min.y(),
+                                (corner & 4) ? scan.workspace->max.z() : scan.workspace->min.z());
+        const double z = (v.camera_from_world_r * w + v.camera_from_world_t).z();
+        lo = std::min(lo, z);
+        hi = std::max(hi, z);
+      }
+      v.min_depth = std::max(kMinSearchDepth, lo);
+      v.max_depth = std::max(v.min_depth * 1.5, hi);
+    } else if (depths.size() >= 10) {
+      std::sort(depths.begin(), depths.end());
+      v.min_depth = std::max(kMinSearchDepth, 0.5 * depths[depths.size() / 50]);
+      v.max_depth = 1.5 * depths[depths.size() - 1 - depths.size() / 50];
+    }
+    views[static_cast<size_t>(k)] = std::move(v);
+  });
+  for (size_t k = 0; k < n; ++k)
+    if (needed[k]) {
+      depth_width = views[k].grey.cols;
+      depth_height = views[k].grey.rows;
+    }
+  const double views_seconds = Since(t_views);
+
+  // 3. PatchMatch: photometric pass for every reference, then the geometric pass.
+  std::vector<int> refs;
+  for (size_t k = 0; k < n; ++k)
+    if (reference[k]) refs.push_back(static_cast<int>(k));
+  const auto t_photo = std::chrono::steady_clock::now();
+  std::vector<DepthNormalMap> photometric(n), geometric(n);
+  {
+    Progress progress("PatchMatch photometric", refs.size());
+    for (int r : refs) {
+      photometric[static_cast<size_t>(r)] = PatchMatch(views, r, sources[static_cast<size_t>(r)], o.mvs);
+      progress.Tick();
+    }
+    progress.Finish();
+  }
+  const double photo_seconds = Since(t_photo);
+  const auto t_geo = std::chrono::steady_clock::now();
+  if (o.mvs.geometric_iterations > 0) {
+    Progress progress("PatchMatch geometric", refs.size());
+    for (int r : refs) {
+      std::vector<int> with_maps;
+      for (int s : sources[static_cast<size_t>(r)])
+        if (photometric[static_cast<size_t>(s)].depth.width > 0) with_maps.push_back(s);
+      geometric[static_cast<size_t>(r)] = with_maps.empty() ? photometric[static_cast<size_t>(r)]
+                                                            : PatchMatch(views, r, with_maps, o.mvs, &photometric);
+      progress.Tick();
+    }
+    progress.Finish();
+  } else {
+    geometric = photometric;
+  }
+  const double geo_seconds = Since(t_geo);
+  for (int r : refs) {
+    const std::string name = sfm.images[static_cast<size_t>(r)].name;
+    WriteDenseMap(run.Output("stereo/depth_maps/" + name + ".geometric.bin"), geometric[static_cast<size_t>(r)].depth);
+    WriteDenseMap(run.Output("stereo/normal_maps/" + name + ".geometric.bin"), geometric[static_cast<size_t>(r)].normal);
+  }
+
+  // 4. Fusion and cleanup.
+  const auto t_fusion = std::chrono::steady_clock::now();
+  FusionReport fusion;
+  const PlyCloud cloud = FuseDepthMaps(views, geometric, scan.workspace, o.fusion, &fusion);
+  const double fusion_seconds = Since(t_fusion);
+  if (cloud.empty())
+    throw InputError(scan.file, "no depth pixel was confirmed by " + std::to_string(o.fusion.min_views) + " depth maps (" +
+                                    std::to_string(fusion.candidates) + " depth pixels from " + std::to_string(refs.size()) +
+                                    " maps): the views do not overlap enough; no cloud written");
+  WritePly(run.Output("cloud.ply"), cloud);
+  spdlog::info("pod: {} points from {} depth maps ({}x{})", cloud.size(), refs.size(), depth_width, depth_height);
+
+  Json figures = {{"method", "pod_calibrated_colmap_patchmatch"},
+                  {"points", cloud.size()},
+                  {"sfm", sfm.Figures()},
+                  {"heights", heights},
+                  {"depth_maps", refs.size()},
+                  {"depth_map_size", {depth_width, depth_height}},
+                  {"poses_used", o.sfm.refine_poses ? "bundle_adjusted" : "rig"},
+                  {"fusion", {{"candidates", fusion.candidates}, {"consistent", fusion.consistent}, {"after_voxel", fusion.after_voxel},
+                              {"after_workspace", fusion.after_workspace}, {"points", fusion.points}}},
+                  {"seconds", {{"sift", sfm.seconds["sift"]}, {"matching", sfm.seconds["matching"]},
+                               {"triangulation", sfm.seconds["triangulation"]}, {"bundle_adjustment", sfm.seconds["bundle_adjustment"]},
+                               {"undistort", views_seconds}, {"patch_match_photometric", photo_seconds},
+                               {"patch_match_geometric", geo_seconds},
+                               {"patch_match_per_image", refs.empty() ? 0.0 : (photo_seconds + geo_seconds) / refs.size()},
+                               {"fusion", fusion_seconds}, {"total", Since(start)}}},
+                  {"warnings", warnings}};
+  run.Complete(figures);
+}
+
+}  // namespace phenopod

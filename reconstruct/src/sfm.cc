@@ -1,0 +1,330 @@
+#include "phenopod/reconstruct/sfm.h"
+
+#include <sqlite3.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <Eigen/Geometry>
+#include <chrono>
+#include <cmath>
+#include <fcntl.h>
+#include <fstream>
+#include <regex>
+#include <set>
+#include <sstream>
+
+#include "phenopod/core/atomic_file.h"
+#include "phenopod/core/camera_model.h"
+#include "phenopod/core/error.h"
+#include "phenopod/core/logging.h"
+
+namespace phenopod {
+namespace fs = std::filesystem;
+
+void SfmOptions::Declare(OptionSet& s) {
+  s.Add("pod.sfm.max_features", &max_features, "SIFT features per image", InRange(100, 65536));
+  s.AddChoice("pod.sfm.cross_height", &cross_height,
+              {{"same_camera", CrossHeightPairs::kSameCamera}, {"all", CrossHeightPairs::kAll}},
+              "pairs across neighbouring heights: same_camera = each camera with itself; all = every camera pair");
+  s.Add("pod.sfm.min_triangulated", &min_triangulated, "an image with fewer triangulated features is not registered", InRange(1, 100000));
+  s.Add("pod.sfm.refine_poses", &refine_poses, "the dense stage uses the bundle-adjusted poses instead of the rig's");
+  s.Add("pod.sfm.threads", &threads, "threads of COLMAP's SIFT extraction and matching", InRange(1, 256));
+}
+
+void SfmOptions::Check() const { CheckDeclared(*this); }
+
+Json SfmResult::Figures() const {
+  Json list = Json::array();
+  double max_mm = 0, max_deg = 0, sum_mm = 0, sum_deg = 0;
+  size_t registered = 0;
+  for (const auto& i : images) {
+    Json j = {{"image", i.name}, {"features", i.features}, {"triangulated", i.triangulated}, {"registered", i.registered}};
+    if (i.registered) {
+      j["moved_mm"] = i.moved_mm;
+      j["turned_deg"] = i.turned_deg;
+      max_mm = std::max(max_mm, i.moved_mm);
+      max_deg = std::max(max_deg, i.turned_deg);
+      sum_mm += i.moved_mm;
+      sum_deg += i.turned_deg;
+      ++registered;
+    } else {
+      j["reason"] = i.reason;
+    }
+    list.push_back(j);
+  }
+  Json steps = Json::object();
+  for (const auto& [k, v] : seconds) steps[k] = v;
+  return {{"mode", "calibrated"}, {"images", images.size()}, {"registered", registered},
+          {"pairs", pairs}, {"verified_pairs", verified_pairs}, {"points3d", model.points.size()},
+          {"ba_initial_cost_px", ba_initial_px}, {"ba_final_cost_px", ba_final_px},
+          {"pose_refinement", {{"mean_moved_mm", registered ? sum_mm / registered : 0.0}, {"max_moved_mm", max_mm},
+                               {"mean_turned_deg", registered ? sum_deg / registered : 0.0}, {"max_turned_deg", max_deg}}},
+          {"seconds", steps}, {"image_reports", list}};
+}
+
+void RunLoggedCommand(const std::vector<std::string>& argv, const fs::path& log) {
+  {
+    std::ofstream out(log, std::ios::app);
+    out << "$";
+    for (const auto& a : argv) out << " " << a;
+    out << "\n";
+  }
+  const pid_t pid = ::fork();
+  if (pid < 0) throw InternalError("cannot fork to run " + argv.front());
+  if (pid == 0) {
+    const int fd = ::open(log.c_str(), O_WRONLY | O_APPEND | O_CREAT, 0644);
+    if (fd >= 0) {
+      ::dup2(fd, 1);
+      ::dup2(fd, 2);
+      ::close(fd);
+    }
+    std::vector<char*> args;
+    for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+    args.push_back(nullptr);
+    ::execvp(args[0], args.data());
+    ::_exit(127);
+  }
+  int status = 0;
+  while (::waitpid(pid, &status, 0) < 0) {
+    if (errno != EINTR) throw InternalError("waitpid failed for " + argv.front());
+  }
+  if (WIFEXITED(status) && WEXITSTATUS(status) == 0) return;
+  std::ifstream in(log);
+  std::vector<std::string> lines;
+  for (std::string line; std::getline(in, line);) lines.push_back(line);
+  std::string tail;
+  for (size_t k = lines.size() > 6 ? lines.size() - 6 : 0; k < lines.size(); ++k) tail += "\n  " + lines[k];
+  throw InternalError("'" + argv.front() + " " + (argv.size() > 1 ? argv[1] : "") + "' failed (" +
+                      (WIFEXITED(status) ? "exit " + std::to_string(WEXITSTATUS(status)) : "killed by a signal") +
+                      "); the end of " + log.string() + ":" + tail);
+}
+
+Eigen::Matrix4d PodWorldFromCamera(const Capture& capture, const RigCamera& camera) {
+  Eigen::Matrix4d world_from_pod;
+  if (capture.world_from_pod) {
+    world_from_pod = *capture.world_from_pod;
+  } else {
+    // Default mount: pod x -> world x, pod y (down) -> world -z, pod z (forward) -> world +y.
+    world_from_pod << 1, 0, 0, 0,  //
+        0, 0, 1, 0,                //
+        0, -1, 0, *capture.arm_height_m,  //
+        0, 0, 0, 1;
+  }
+  return world_from_pod * *camera.pod_from_camera;
+}
+
+namespace {
+
+double Since(std::chrono::steady_clock::time_point t) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+}
+
+std::string ParamsText(const std::vector<double>& p) {
+  std::ostringstream s;
+  s.precision(17);
+  for (size_t k = 0; k < p.size(); ++k) s << (k ? "," : "") << p[k];
+  return s.str();
+}
+
+class Database {
+ public:
+  explicit Database(const fs::path& file) {
+    if (sqlite3_open_v2(file.c_str(), &db_, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK)
+      throw InternalError("cannot open COLMAP database " + file.string());
+  }
+  ~Database() { sqlite3_close(db_); }
+  template <class Row>
+  void Query(const std::string& sql, Row row) {
+    sqlite3_stmt* stmt = nullptr;
+    if (sqlite3_prepare_v2(db_, sql.c_str(), -1, &stmt, nullptr) != SQLITE_OK)
+      throw InternalError("COLMAP database query failed: " + sql + ": " + sqlite3_errmsg(db_));
+    while (sqlite3_step(stmt) == SQLITE_ROW) row(stmt);
+    sqlite3_finalize(stmt);
+  }
+
+ private:
+  sqlite3* db_ = nullptr;
+};
+
+// COLMAP's pair id: image_id1 * 2147483647 + image_id2 with id1 < id2.
+constexpr int64_t kMaxImageId = 2147483647;
+
+double ParseBaCost(const fs::path& log, const std::string& which) {
+  std::ifstream in(log);
+  const std::regex re(which + " cost\\s*:\\s*([0-9.eE+-]+)");
+  double value = 0;
+  for (std::string line; std::getline(in, line);) {
+    std::smatch m;
+    if (std::regex_search(line, m, re)) value = std::stod(m[1]);
+  }
+  return value;
+}
+
+}  // namespace
+
+SfmResult CalibratedSfm(const Scan& scan, const fs::path& image_root, const fs::path& work,
+                        const std::string& colmap, const SfmOptions& o) {
+  SfmResult result;
+  fs::remove_all(work);
+  fs::create_directories(work);
+  const fs::path db = work / "database.db";
+  const fs::path log = work / "colmap.log";
+  const std::string threads = std::to_string(o.threads);
+
+  // Images, grouped by identical intrinsics so each group shares one COLMAP camera.
+  std::map<std::string, std::vector<size_t>> groups;  // "MODEL params" -> image indices
+  std::map<std::string, const RigCamera*> group_camera;
+  for (const auto& capture : scan.captures) {
+    for (const auto& [camera_name, file] : capture.images) {
+      const RigCamera* camera = scan.rig->Find(camera_name);
+      SfmImage image;
+      image.name = fs::relative(file, image_root).generic_string();
+      if (image.name.find_first_of(" \t\n\r") != std::string::npos)
+        throw InputError(file, "image paths must not contain whitespace (COLMAP's text model splits names at spaces)");
+      image.capture = capture.id;
+      image.camera = camera_name;
+      image.file = file;
+      image.nominal_world_from_camera = PodWorldFromCamera(capture, *camera);
+      const std::string key = std::string(CameraModelName(camera->model)) + " " + std::to_string(camera->width) + " " +
+                              std::to_string(camera->height) + " " + ParamsText(*camera->params);
+      groups[key].push_back(result.images.size());
+      group_camera[key] = camera;
+      result.images.push_back(image);
+    }
+  }
+
+  auto t = std::chrono::steady_clock::now();
+  int group_index = 0;
+  for (const auto& [key, members] : groups) {
+    const fs::path list = work / ("images_" + std::to_string(group_index++) + ".txt");
+    {
+      std::ofstream out(list);
+      for (size_t m : members) out << result.images[m].name << "\n";
+    }
+    const RigCamera* camera = group_camera[key];
+    RunLoggedCommand({colmap, "feature_extractor", "--database_path", db.string(), "--image_path", image_root.string(),
+                      "--image_list_path", list.string(), "--ImageReader.camera_model", CameraModelName(camera->model),
+                      "--ImageReader.single_camera", "1", "--ImageReader.camera_params", ParamsText(*camera->params),
+                      "--SiftExtraction.use_gpu", "0", "--SiftExtraction.num_threads", threads,
+                      "--SiftExtraction.max_num_features", std::to_string(o.max_features)},
+                     log);
+  }
+  result.seconds["sift"] = Since(t);
+
+  // The ids COLMAP assigned, read back from its database.
+  std::map<std::string, int> id_of, camera_of;
+  std::map<int, int> keypoints;
+  {
+    Database database(db);
+    database.Query("SELECT image_id, name, camera_id FROM images", [&](sqlite3_stmt* s) {
+      const std::string name = reinterpret_cast<const char*>(sqlite3_column_text(s, 1));
+      id_of[name] = sqlite3_column_int(s, 0);
+      camera_of[name] = sqlite3_column_int(s, 2);
+    });
+    database.Query("SELECT image_id, rows FROM keypoints", [&](sqlite3_stmt* s) { keypoints[sqlite3_column_int(s, 0)] = sqlite3_column_int(s, 1); });
+  }
+  for (auto& image : result.images) {
+    const auto it = id_of.find(image.name);
+    if (it == id_of.end()) throw InternalError("COLMAP's feature_extractor did not import " + image.name + "; see " + log.string());
+    image.image_id = it->second;
+    image.features = keypoints.count(image.image_id) ? keypoints[image.image_id] : 0;
+  }
+
+  // The pair list: same height, and neighbouring heights (capture order is arm order).
+  std::map<std::string, size_t> capture_index;
+  for (size_t k = 0; k < scan.captures.size(); ++k) capture_index[scan.captures[k].id] = k;
+  std::vector<std::pair<size_t, size_t>> pairs;
+  for (size_t a = 0; a < result.images.size(); ++a) {
+    for (size_t b = a + 1; b < result.images.size(); ++b) {
+      const auto ha = capture_index[result.images[a].capture], hb = capture_index[result.images[b].capture];
+      const size_t gap = ha > hb ? ha - hb : hb - ha;
+      if (gap > 1) continue;
+      if (gap == 1 && o.cross_height == CrossHeightPairs::kSameCamera && result.images[a].camera != result.images[b].camera) continue;
+      pairs.push_back({a, b});
+    }
+  }
+  result.pairs = pairs.size();
+  const fs::path pair_list = work / "pairs.txt";
+  {
+    std::ofstream out(pair_list);
+    for (const auto& [a, b] : pairs) out << result.images[a].name << " " << result.images[b].name << "\n";
+  }
+  t = std::chrono::steady_clock::now();
+  if (!pairs.empty())
+    RunLoggedCommand({colmap, "matches_importer", "--database_path", db.string(), "--match_list_path", pair_list.string(),
+                      "--match_type", "pairs", "--SiftMatching.use_gpu", "0", "--SiftMatching.num_threads", threads},
+                     log);
+  result.seconds["matching"] = Since(t);
+  {
+    Database database(db);
+    database.Query("SELECT pair_id, rows FROM two_view_geometries", [&](sqlite3_stmt* s) {
+      if (sqlite3_column_int(s, 1) > 0) ++result.verified_pairs;
+    });
+  }
+
+  if (result.verified_pairs == 0)
+    throw InputError(scan.file, "none of the " + std::to_string(result.pairs) + " image pairs shares geometrically verified SIFT matches: "
+                                "the images do not overlap (or carry no texture); nothing can be reconstructed");
+
+  // The known-pose model, with the database's ids.
+  SparseModel known;
+  for (const auto& [key, members] : groups) {
+    const int camera_id = camera_of.at(result.images[members.front()].name);
+    known.cameras[camera_id] = SparseCamera{camera_id, IntrinsicsOf(*group_camera[key])};
+  }
+  for (const auto& image : result.images) {
+    SparseImage s;
+    s.image_id = image.image_id;
+    s.camera_id = camera_of.at(image.name);
+    s.name = image.name;
+    s.SetWorldFromCamera(image.nominal_world_from_camera);
+    known.images[s.image_id] = s;
+  }
+  WriteSparseModelText(work / "known", known);
+  fs::create_directories(work / "triangulated");
+  fs::create_directories(work / "adjusted");
+  fs::create_directories(work / "adjusted_text");
+  t = std::chrono::steady_clock::now();
+  RunLoggedCommand({colmap, "point_triangulator", "--database_path", db.string(), "--image_path", image_root.string(),
+                    "--input_path", (work / "known").string(), "--output_path", (work / "triangulated").string()},
+                   log);
+  result.seconds["triangulation"] = Since(t);
+  t = std::chrono::steady_clock::now();
+  const fs::path ba_log = work / "bundle_adjuster.log";
+  RunLoggedCommand({colmap, "bundle_adjuster", "--input_path", (work / "triangulated").string(), "--output_path",
+                    (work / "adjusted").string(), "--BundleAdjustment.refine_focal_length", "0",
+                    "--BundleAdjustment.refine_principal_point", "0", "--BundleAdjustment.refine_extra_params", "0"},
+                   ba_log);
+  result.seconds["bundle_adjustment"] = Since(t);
+  result.ba_initial_px = ParseBaCost(ba_log, "Initial");
+  result.ba_final_px = ParseBaCost(ba_log, "Final");
+  RunLoggedCommand({colmap, "model_converter", "--input_path", (work / "adjusted").string(), "--output_path",
+                    (work / "adjusted_text").string(), "--output_type", "TXT"},
+                   log);
+  result.model = ReadSparseModelText(work / "adjusted_text");
+
+  for (auto& image : result.images) {
+    const auto it = result.model.images.find(image.image_id);
+    if (it == result.model.images.end()) {
+      image.reason = "dropped by COLMAP's bundle adjustment";
+      continue;
+    }
+    const SparseImage& s = it->second;
+    image.triangulated = static_cast<int>(std::count_if(s.point3d_ids.begin(), s.point3d_ids.end(), [](int64_t id) { return id >= 0; }));
+    image.refined_world_from_camera = s.WorldFromCamera();
+    const Eigen::Matrix4d delta = image.nominal_world_from_camera.inverse() * image.refined_world_from_camera;
+    image.moved_mm = 1000.0 * (image.refined_world_from_camera.topRightCorner<3, 1>() - image.nominal_world_from_camera.topRightCorner<3, 1>()).norm();
+    image.turned_deg = Eigen::AngleAxisd(Eigen::Matrix3d(delta.topLeftCorner<3, 3>())).angle() * 180.0 / 3.14159265358979323846;
+    if (image.triangulated < o.min_triangulated) {
+      std::ostringstream why;
+      why << image.features << " SIFT features, " << image.triangulated << " triangulated (fewer than pod.sfm.min_triangulated = "
+          << o.min_triangulated << "): too little texture or overlap with the other images";
+      image.reason = why.str();
+      continue;
+    }
+    image.registered = true;
+  }
+  return result;
+}
+
+}  // namespace phenopod
