@@ -74,3 +74,17 @@ set_tests_properties(workflow_slurm PROPERTIES LABELS slurm TIMEOUT 300 SKIP_RET
 add_test(NAME workflow_report
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/workflow/report.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
 set_tests_properties(workflow_report PROPERTIES LABELS workflow TIMEOUT 180 SKIP_RETURN_CODE 77)
+
+# segment: FPFH against PCL, KDE mode, dense CRF against brute force, SVM against libsvm.
+phenopod_add_test(segment_tests
+  SOURCES
+    unit/segment_features_test.cc
+    unit/segment_global_test.cc
+    unit/segment_crf_test.cc
+    unit/segment_svm_test.cc
+  DEPENDS phenopod::libsvm phenopod_segment phenopod::pcl)  # libsvm first: see segment/CMakeLists.txt
+
+# segment on the sample turntable reconstruction: bounded accuracy, rerun skip, bad input.
+add_test(NAME segment_sample_end_to_end
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/segment_sample.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
+set_tests_properties(segment_sample_end_to_end PROPERTIES TIMEOUT 600)

@@ -1,9 +1,80 @@
 // `segment`: thin command line over the segment library.
+#include <iostream>
+
 #include "phenopod/core/cli.h"
+#include "phenopod/core/logging.h"
+#include "phenopod/core/stage.h"
+#include "phenopod/segment/evaluate.h"
 #include "phenopod/segment/segment.h"
+#include "phenopod/segment/train.h"
 
 int main(int argc, char** argv) {
-  return phenopod::RunWorkStage<phenopod::SegmentOptions, phenopod::SegmentRequest>(
-      "segment", "WORK/reconstruct/cloud.ply -> stem/leaf labels in WORK/segment/ (FORMATS.md).",
-      argc, argv, phenopod::RunSegment);
+  using namespace phenopod;
+  return RunTool("segment", [&](CLI::App& app) {
+    app.description("WORK/reconstruct/cloud.ply -> stem/leaf labels in WORK/segment/ (FORMATS.md).");
+    CommonOptions common;
+    std::string work;
+    app.add_option("--in", work, "work folder holding the completed reconstruct stage");
+    AddCommonOptions(app, common);
+    app.footer(ConfigFooter<SegmentOptions>());
+
+    TrainOptions topt;
+    std::vector<std::string> train_works, train_gts, train_labelled;
+    std::string model_out, report_out, svg_out;
+    CLI::App* train = app.add_subcommand("train", "train the stem/leaf SVM on labelled clouds (docs/segment.md)");
+    train->add_option("--in", train_works, "work folder with a completed reconstruct stage (repeatable; pairs with --gt)");
+    train->add_option("--gt", train_gts, "the scan's gt/ folder for the --in of the same position (repeatable)");
+    train->add_option("--labelled", train_labelled, "a PLY with x y z and a label column (repeatable)");
+    train->add_option("--model", model_out, "model file to write")->required();
+    train->add_option("--report", report_out, "training report JSON to write");
+    train->add_option("--svg", svg_out, "PR-curve plot to write");
+    train->add_option("--samples-per-class", topt.samples_per_class, "stem and leaf samples per plant")->capture_default_str();
+    train->add_option("--test-fraction", topt.test_fraction, "held-out fraction")->capture_default_str();
+    train->add_option("--folds", topt.folds, "cross-validation folds")->capture_default_str();
+    train->add_option("--gamma", topt.gammas, "RBF gamma grid")->capture_default_str();
+    train->add_option("--cost", topt.costs, "C grid")->capture_default_str();
+    train->add_option("--seed", topt.seed, "sampling seed")->capture_default_str();
+    train->add_option("--gt-tolerance-m", topt.gt_tolerance_m, "label transfer tolerance from gt/points.ply")->capture_default_str();
+
+    std::string eval_work, eval_gt;
+    double eval_tol = 0.006;
+    CLI::App* evaluate = app.add_subcommand("evaluate", "accuracy of WORK/segment against SCAN/gt (JSON on stdout)");
+    evaluate->add_option("--in", eval_work, "work folder with a completed segment stage")->required();
+    evaluate->add_option("--gt", eval_gt, "the scan's gt/ folder")->required();
+    evaluate->add_option("--tolerance-m", eval_tol, "nearest-neighbour label transfer tolerance")->capture_default_str();
+
+    app.parse(argc, argv);
+    SetupLogging("segment", ParseLogLevel(common.log_level));
+    if (evaluate->parsed()) {
+      std::cout << EvaluateSegmentation(eval_work, eval_gt, eval_tol).dump(2) << "\n";
+      return 0;
+    }
+    if (train->parsed()) {
+      if (train_works.size() != train_gts.size())
+        throw UsageError("segment train: each --in needs its --gt (" + std::to_string(train_works.size()) +
+                         " --in, " + std::to_string(train_gts.size()) + " --gt)");
+      TrainRequest req;
+      for (size_t i = 0; i < train_works.size(); ++i) {
+        RequireCompleteStage(train_works[i], "reconstruct");
+        req.sources.push_back({std::filesystem::path(train_works[i]) / "reconstruct" / "cloud.ply", train_gts[i]});
+      }
+      for (const auto& l : train_labelled) req.sources.push_back({l, ""});
+      req.segment = LoadOptions<SegmentOptions>(common.config_file, common.sets);
+      req.train = topt;
+      req.model_out = model_out;
+      req.report_out = report_out;
+      req.svg_out = svg_out;
+      const Json report = RunTrain(req);
+      std::cout << report["best"].dump() << " test " << report["test"]["accuracy"] << " PR-AUC "
+                << report["test"]["pr_auc"] << "\n";
+      return 0;
+    }
+    SegmentRequest request;
+    request.work = work;
+    request.options = LoadOptions<SegmentOptions>(common.config_file, common.sets);
+    request.command_line = CommandLine(argc, argv);
+    request.force = common.force;
+    RunSegment(request);
+    return 0;
+  });
 }
