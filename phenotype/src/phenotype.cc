@@ -1,20 +1,113 @@
 #include "phenopod/phenotype/phenotype.h"
 
+#include <chrono>
+
+#include "phenopod/core/atomic_file.h"
 #include "phenopod/core/error.h"
+#include "phenopod/core/labels.h"
 #include "phenopod/core/logging.h"
 #include "phenopod/core/ply.h"
 #include "phenopod/core/stage.h"
+#include "phenopod/phenotype/method.h"
+#include "phenopod/phenotype/tables.h"
 
 namespace phenopod {
+namespace fs = std::filesystem;
+
+namespace {
+
+PlantPoints PlantPointsOf(const PlyCloud& cloud, bool* have_normals) {
+  PlantPoints pts;
+  const auto& x = cloud.Column("x").values;
+  const auto& y = cloud.Column("y").values;
+  const auto& z = cloud.Column("z").values;
+  const auto& label = cloud.Column("label").values;
+  const PlyColumn* nx = cloud.Find("nx");
+  const PlyColumn* ny = cloud.Find("ny");
+  const PlyColumn* nz = cloud.Find("nz");
+  *have_normals = nx && ny && nz;
+  for (size_t i = 0; i < cloud.size(); ++i) {
+    const auto l = static_cast<uint8_t>(label[i]);
+    if (l != LabelValue(Label::kStem) && l != LabelValue(Label::kLeaf)) continue;
+    pts.position.emplace_back(x[i], y[i], z[i]);
+    pts.label.push_back(l);
+    pts.source.push_back(i);
+    if (*have_normals) {
+      Eigen::Vector3d n(nx->values[i], ny->values[i], nz->values[i]);
+      if (!std::isfinite(n.norm()) || n.norm() < 1e-9) {
+        *have_normals = false;  // one bad normal: estimate them all, consistently
+      } else {
+        pts.normal.push_back(n.normalized());
+      }
+    }
+  }
+  if (!*have_normals) pts.normal.clear();
+  return pts;
+}
+
+}  // namespace
 
 void RunPhenotype(const PhenotypeRequest& request) {
   if (request.work.empty()) throw UsageError("--in is required");
   RequireCompleteStage(request.work, "segment");
   const auto labels_path = request.work / "segment" / "labels.ply";
   const PlyCloud cloud = ReadPly(labels_path, {.non_finite = NonFinitePolicy::kReject});
-  RequireColumns(cloud, labels_path, {"label", "prob_stem"});
-  spdlog::info("{}: {} points", labels_path.string(), cloud.size());
-  throw InternalError("phenotype: stem, node and leaf traits are not implemented yet (issue #6); the input cloud is valid");
+  RequireColumns(cloud, labels_path, {"label"});
+  bool have_normals = false;
+  PlantPoints pts = PlantPointsOf(cloud, &have_normals);
+  size_t stem_points = 0;
+  for (auto l : pts.label) stem_points += l == LabelValue(Label::kStem) ? 1 : 0;
+  spdlog::info("{}: {} points, {} stem and {} leaf", labels_path.string(), cloud.size(), stem_points,
+               pts.position.size() - stem_points);
+  // Checked before the stage touches WORK/phenotype, so a plant without a stem leaves nothing.
+  if (static_cast<int>(stem_points) < request.options.stem_min_points)
+    throw InputError(labels_path, std::to_string(stem_points) + " stem-labelled point(s) (label 1); fitting the stem needs at least " +
+                                      std::to_string(request.options.stem_min_points) + " (phenotype.stem.min_points)");
+
+  const ScanIdentity id = FindScanIdentity(request.work);
+  StageSpec spec;
+  spec.name = "phenotype";
+  spec.out_dir = request.work / "phenotype";
+  spec.inputs = {labels_path};
+  if (!id.scan_json.empty()) spec.inputs.push_back(id.scan_json);
+  spec.outputs = {"phytomers.ply", "phytomers.json", "plant.csv", "phytomers.csv"};
+  spec.config = OptionsJson(request.options);
+  spec.command_line = request.command_line;
+  spec.force = request.force;
+  StageRun run(spec);
+  if (!run.Prepare()) return;
+  if (id.scan_json.empty())
+    spdlog::warn("no scan.json found through the upstream markers: scan_id '{}' from the folder name, other identity columns empty", id.scan_id);
+
+  const auto started = std::chrono::steady_clock::now();
+  EstimateNormalsAndCurvature(pts, request.options.normal_k, have_normals);
+  const PlantResult result = MeasurePlant(pts, request.options, labels_path.string());
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+  for (const auto& w : result.warnings) spdlog::warn("{}", w);
+
+  PlyCloud out = cloud;
+  std::vector<double> phytomer(cloud.size(), 0.0);
+  for (size_t i = 0; i < pts.position.size(); ++i) phytomer[pts.source[i]] = result.point_phytomer[i];
+  out.SetColumn("phytomer", PlyType::kInt32, std::move(phytomer));
+  out.SetColumn("organ", PlyType::kUInt8, cloud.Column("label").values);
+  WritePly(run.Output("phytomers.ply"), out);
+  Json doc = result.ToJson();
+  doc["scan_id"] = id.scan_id;
+  WriteJsonAtomic(run.Output("phytomers.json"), doc);
+  WriteFileAtomic(run.Output("plant.csv"), PlantCsv(id, result, pts.position.size()));
+  WriteFileAtomic(run.Output("phytomers.csv"), PhytomersCsv(id, result));
+  spdlog::info("phenotype: {} node(s), {} leaf/leaves, plant height {:.3f} m, {:.2f} s", result.node_count, result.leaf_count,
+               result.plant_height_m.value_or(0.0), seconds);
+  run.Complete({{"status", result.status},
+                {"warnings", result.warnings},
+                {"points", cloud.size()},
+                {"plant_points", pts.position.size()},
+                {"stem_points", stem_points},
+                {"stem_segments", result.stem.segments.size()},
+                {"node_count", result.node_count},
+                {"leaf_count", result.leaf_count},
+                {"unreached_leaf_points", result.regions.unreached},
+                {"method_seconds", seconds}});
 }
 
 }  // namespace phenopod

@@ -1,0 +1,145 @@
+// Nodes: the paper grows the fitted stem cylinder by 25 % and takes the leaf points inside it as
+// the places where blades leave the stem. Those junction points are clustered along the axis
+// (a gap of nodes.gap_m splits two nodes), and each node's points around the axis (an angular
+// gap of nodes.leaf_separation_deg splits two blades at one node).
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+
+#include "phenopod/core/labels.h"
+#include "phenopod/phenotype/method.h"
+
+namespace phenopod {
+
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+struct Junction {
+  size_t point;
+  double z;      // height of its foot on the centre line
+  double angle;  // around the axis, radians in [0, 2 pi)
+};
+
+void Frame(const Eigen::Vector3d& t, Eigen::Vector3d* e1, Eigen::Vector3d* e2) {
+  Eigen::Vector3d x = Eigen::Vector3d::UnitX() - t.x() * t;
+  if (x.norm() < 1e-6) x = Eigen::Vector3d::UnitY() - t.y() * t;
+  *e1 = x.normalized();
+  *e2 = t.cross(*e1);
+}
+
+double Percentile(std::vector<double> v, double q) {
+  std::sort(v.begin(), v.end());
+  const size_t i = static_cast<size_t>(std::clamp(q, 0.0, 1.0) * static_cast<double>(v.size() - 1));
+  return v[i];
+}
+
+// Splits one node's junctions into blades by angular gaps. A blade's junction points span
+// about +-40 degrees around its direction; a ring of points with no gap (the young whorl sitting
+// on the top node) keeps only its densest quarter, the blade.
+std::vector<std::vector<Junction>> SplitByAngle(std::vector<Junction> js, const PhenotypeOptions& o) {
+  std::sort(js.begin(), js.end(), [](const Junction& a, const Junction& b) { return a.angle < b.angle; });
+  const double gap_limit = o.node_leaf_separation_deg * kPi / 180.0;
+  const size_t n = js.size();
+  std::vector<size_t> cuts;  // index i: a gap between i-1 and i (circularly)
+  for (size_t i = 0; i < n; ++i) {
+    const double prev = i == 0 ? js[n - 1].angle - 2 * kPi : js[i - 1].angle;
+    if (js[i].angle - prev > gap_limit) cuts.push_back(i);
+  }
+  std::vector<std::vector<Junction>> out;
+  if (cuts.empty()) {
+    // No gap: the densest 90-degree window.
+    size_t best_start = 0, best_count = 0;
+    for (size_t i = 0; i < n; ++i) {
+      size_t count = 0;
+      for (size_t k = 0; k < n; ++k) {
+        double d = js[k].angle - js[i].angle;
+        if (d < 0) d += 2 * kPi;
+        if (d <= 0.5 * kPi) ++count;
+      }
+      if (count > best_count) {
+        best_count = count;
+        best_start = i;
+      }
+    }
+    std::vector<Junction> window;
+    for (size_t k = 0; k < n; ++k) {
+      double d = js[k].angle - js[best_start].angle;
+      if (d < 0) d += 2 * kPi;
+      if (d <= 0.5 * kPi) window.push_back(js[k]);
+    }
+    out.push_back(window);
+    return out;
+  }
+  for (size_t c = 0; c < cuts.size(); ++c) {
+    const size_t start = cuts[c], end = cuts[(c + 1) % cuts.size()];
+    std::vector<Junction> group;
+    for (size_t i = start; group.size() < n; i = (i + 1) % n) {
+      if (i == end && !group.empty()) break;
+      group.push_back(js[i]);
+    }
+    if (static_cast<int>(group.size()) >= o.node_min_points) out.push_back(group);
+  }
+  return out;
+}
+
+}  // namespace
+
+std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const PhenotypeOptions& o) {
+  std::vector<Node> nodes;
+  if (stem.empty()) return nodes;
+  // Junctions may sit up to a stem radius above the top stem point (the top collar's blade).
+  const double margin = std::max(1.5 * stem.radius.back(), 2 * o.node_min_shell_m);
+  std::vector<Junction> js;
+  for (size_t i = 0; i < pts.position.size(); ++i) {
+    if (pts.label[i] != LabelValue(Label::kLeaf)) continue;
+    const auto proj = stem.Project(pts.position[i], margin);
+    if (!proj) continue;
+    const double z = proj->second;
+    if (z < stem.base_z || z > stem.top_z + margin) continue;
+    const double r = stem.RadiusAt(z);
+    if (proj->first > std::max((1 + o.node_radius_expansion) * r, r + o.node_min_shell_m)) continue;
+    Eigen::Vector3d e1, e2;
+    const Eigen::Vector3d t = stem.TangentAt(z);
+    Frame(t, &e1, &e2);
+    const Eigen::Vector3d v = pts.position[i] - stem.CentreAt(z);
+    double a = std::atan2(v.dot(e2), v.dot(e1));
+    if (a < 0) a += 2 * kPi;
+    js.push_back({i, z, a});
+  }
+  std::sort(js.begin(), js.end(), [](const Junction& a, const Junction& b) { return a.z < b.z; });
+  std::vector<std::vector<Junction>> clusters;
+  for (const auto& j : js) {
+    if (clusters.empty() || j.z - clusters.back().back().z > o.node_gap_m) clusters.emplace_back();
+    clusters.back().push_back(j);
+  }
+  for (const auto& cluster : clusters) {
+    if (static_cast<int>(cluster.size()) < o.node_min_points) continue;
+    Node node;
+    // The collar row is the lowest part of a blade's junction: a low percentile, robust to a
+    // stray label below it, rather than the middle of the junction patch.
+    std::vector<double> zs;
+    for (const auto& j : cluster) zs.push_back(j.z);
+    node.z = Percentile(zs, 0.05);
+    node.position = stem.CentreAt(node.z);
+    node.junction_points = static_cast<int>(cluster.size());
+    Eigen::Vector3d e1, e2;
+    Frame(stem.TangentAt(node.z), &e1, &e2);
+    for (const auto& group : SplitByAngle(cluster, o)) {
+      NodeLeaf leaf;
+      double sx = 0, sy = 0;
+      for (const auto& j : group) {
+        sx += std::cos(j.angle);
+        sy += std::sin(j.angle);
+        leaf.seeds.push_back(j.point);
+      }
+      const double a = std::atan2(sy, sx);
+      leaf.direction = (std::cos(a) * e1 + std::sin(a) * e2).normalized();
+      node.leaves.push_back(leaf);
+    }
+    if (!node.leaves.empty()) nodes.push_back(node);
+  }
+  return nodes;
+}
+
+}  // namespace phenopod

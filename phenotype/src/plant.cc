@@ -1,0 +1,237 @@
+// The whole plant: stem, nodes, leaves, then phytomers (a leaf plus the stem from its node to the
+// one below) and the plant's traits, status and warnings.
+#include <pcl/kdtree/kdtree_flann.h>
+#include <pcl/point_types.h>
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+
+#include "phenopod/core/labels.h"
+#include "phenopod/core/logging.h"
+#include "phenopod/phenotype/method.h"
+
+namespace phenopod {
+
+namespace {
+
+Json Vec(const Eigen::Vector3d& v) { return Json::array({v.x(), v.y(), v.z()}); }
+Json Opt(const std::optional<double>& v) { return v ? Json(*v) : Json(nullptr); }
+
+// Connected patches of the given points (graph of neighbours closer than `edge`).
+std::vector<std::vector<size_t>> Components(const std::vector<Eigen::Vector3d>& pts, double edge) {
+  std::vector<std::vector<size_t>> out;
+  if (pts.empty()) return out;
+  pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
+  for (const auto& p : pts)
+    cloud->push_back(pcl::PointXYZ(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z())));
+  pcl::KdTreeFLANN<pcl::PointXYZ> tree;
+  tree.setInputCloud(cloud);
+  std::vector<int> label(pts.size(), -1), ids;
+  std::vector<float> d2;
+  for (size_t s = 0; s < pts.size(); ++s) {
+    if (label[s] >= 0) continue;
+    const int c = static_cast<int>(out.size());
+    out.emplace_back();
+    std::vector<size_t> stack{s};
+    label[s] = c;
+    while (!stack.empty()) {
+      const size_t i = stack.back();
+      stack.pop_back();
+      out.back().push_back(i);
+      tree.radiusSearch((*cloud)[i], edge, ids, d2);
+      for (int j : ids)
+        if (label[static_cast<size_t>(j)] < 0) {
+          label[static_cast<size_t>(j)] = c;
+          stack.push_back(static_cast<size_t>(j));
+        }
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+PlantResult MeasurePlant(const PlantPoints& pts, const PhenotypeOptions& o, const std::string& source) {
+  PlantResult r;
+  r.stem = FitStem(pts, o, source);
+  for (const auto& w : r.stem.warnings) r.warnings.push_back(w);
+  r.nodes = FindNodes(r.stem, pts, o);
+  r.regions = GrowLeaves(r.stem, r.nodes, pts, o);
+  r.node_count = static_cast<int>(r.nodes.size());
+  if (r.nodes.empty()) r.warnings.push_back("no nodes: no leaf points meet the stem cylinder");
+
+  // Gather each region's points.
+  int regions = 0;
+  for (const auto& n : r.nodes) regions += static_cast<int>(n.leaves.size());
+  std::vector<std::vector<size_t>> members(static_cast<size_t>(regions));
+  for (size_t i = 0; i < pts.position.size(); ++i)
+    if (r.regions.region[i] >= 0) members[static_cast<size_t>(r.regions.region[i])].push_back(i);
+
+  int region = 0;
+  double previous_z = r.stem.base_z;
+  for (size_t k = 0; k < r.nodes.size(); ++k) {
+    const Node& node = r.nodes[k];
+    for (size_t l = 0; l < node.leaves.size(); ++l, ++region) {
+      Phytomer ph;
+      ph.node = static_cast<int>(k);
+      ph.region = region;
+      ph.node_height_m = node.z;
+      ph.node_position = node.position;
+      ph.collar = node.position + r.stem.RadiusAt(node.z) * node.leaves[l].direction;
+      if (l == 0) {  // the stem section below belongs to the node's first blade
+        ph.internode_length_m = r.stem.ArcLength(previous_z, node.z);
+        const double mid = 0.5 * (previous_z + node.z);
+        const double half = std::min(o.stem_diameter_window_m, 0.25 * (node.z - previous_z));
+        if (half > 0) ph.stem_diameter_m = StemDiameterAt(r.stem, pts, mid, half, o);
+      }
+      const auto& ids = members[static_cast<size_t>(region)];
+      if (static_cast<int>(ids.size()) >= o.leaf_min_points) {
+        std::vector<Eigen::Vector3d> p;
+        std::vector<double> g;
+        for (size_t i : ids) {
+          p.push_back(pts.position[i]);
+          g.push_back(r.regions.geodesic[i]);
+        }
+        ph.leaf = MeasureLeaf(p, g, ph.collar, r.stem.TangentAt(node.z));
+      }
+      r.phytomers.push_back(ph);
+    }
+    if (node.leaves.size() > 1)
+      r.warnings.push_back("node at " + std::to_string(node.z) + " m carries " + std::to_string(node.leaves.size()) + " blades");
+    previous_z = node.z;
+  }
+  for (size_t i = 0; i < r.phytomers.size(); ++i) r.phytomers[i].index = static_cast<int>(i) + 1;
+
+  // Unreached leaf points: blades whose collar no node saw. They count in the leaf area.
+  std::vector<Eigen::Vector3d> unreached;
+  for (size_t i = 0; i < pts.position.size(); ++i)
+    if (pts.label[i] == LabelValue(Label::kLeaf) && r.regions.region[i] < 0 && !r.regions.whorl[i])
+      unreached.push_back(pts.position[i]);
+  for (const auto& c : Components(unreached, o.leaf_max_edge_m)) {
+    if (c.size() < 3) continue;
+    std::vector<Eigen::Vector3d> patch;
+    for (size_t i : c) patch.push_back(unreached[i]);
+    r.unreached_leaf_area_m2 += PatchArea(patch);
+  }
+  if (!unreached.empty())
+    r.warnings.push_back(std::to_string(unreached.size()) + " leaf point(s) reached from no node (occluded collar?), " +
+                         "counted in the leaf area");
+
+  // Plant traits.
+  double height = -1e300;
+  for (size_t i = 0; i < pts.position.size(); ++i) height = std::max(height, pts.position[i].z());
+  if (!pts.position.empty()) r.plant_height_m = height;
+  std::vector<double> diameters, internodes;
+  for (const auto& ph : r.phytomers) {
+    if (ph.stem_diameter_m) diameters.push_back(*ph.stem_diameter_m);
+    if (ph.internode_length_m) internodes.push_back(*ph.internode_length_m);
+    if (ph.leaf) {
+      ++r.leaf_count;
+      r.leaf_area_total_m2 += ph.leaf->area_m2;
+    }
+  }
+  r.leaf_area_total_m2 += r.unreached_leaf_area_m2;
+  auto mean = [](const std::vector<double>& v) -> std::optional<double> {
+    if (v.empty()) return std::nullopt;
+    return std::accumulate(v.begin(), v.end(), 0.0) / static_cast<double>(v.size());
+  };
+  r.stem_diameter_mean_m = mean(diameters);
+  if (!r.phytomers.empty() && r.phytomers.front().stem_diameter_m) r.stem_diameter_base_m = r.phytomers.front().stem_diameter_m;
+  r.internode_length_mean_m = mean(internodes);
+
+  // Per-point phytomer: a leaf point its region's; a stem point on the main stem the phytomer
+  // whose internode holds it.
+  r.point_phytomer.assign(pts.position.size(), 0);
+  std::vector<int> region_phytomer(static_cast<size_t>(regions), 0);
+  for (const auto& ph : r.phytomers)
+    if (ph.leaf) region_phytomer[static_cast<size_t>(ph.region)] = ph.index;
+  std::vector<std::pair<double, int>> tops;  // node height -> phytomer of its first blade
+  for (const auto& ph : r.phytomers)
+    if (ph.internode_length_m) tops.emplace_back(*ph.node_height_m, ph.index);
+  for (size_t i = 0; i < pts.position.size(); ++i) {
+    if (r.regions.region[i] >= 0) {
+      r.point_phytomer[i] = region_phytomer[static_cast<size_t>(r.regions.region[i])];
+    } else if (pts.label[i] == LabelValue(Label::kStem) && !tops.empty()) {
+      const auto proj = r.stem.Project(pts.position[i], 0.0);
+      if (!proj || proj->first > 1.5 * r.stem.RadiusAt(proj->second) + 0.003) continue;
+      for (const auto& [z, index] : tops)
+        if (proj->second <= z) {
+          r.point_phytomer[i] = index;
+          break;
+        }
+    }
+  }
+
+  if (r.nodes.empty()) r.status = "no_nodes";
+  else if (!r.warnings.empty()) r.status = "partial";
+  return r;
+}
+
+Json PlantResult::ToJson() const {
+  Json segments = Json::array();
+  for (const auto& s : stem.segments)
+    segments.push_back({{"point", Vec(s.point)}, {"axis", Vec(s.axis)}, {"radius_m", s.radius},
+                        {"z_range_m", {s.z0, s.z1}}, {"inliers", s.inliers}, {"rms_m", s.rms_m}});
+  Json centre = Json::array();
+  for (size_t i = 0; i < stem.z.size(); i += 5)
+    centre.push_back({stem.centre[i].x(), stem.centre[i].y(), stem.centre[i].z(), stem.radius[i]});
+  Json nodes_json = Json::array();
+  for (const auto& n : nodes) {
+    Json dirs = Json::array();
+    for (const auto& l : n.leaves) dirs.push_back(Vec(l.direction));
+    nodes_json.push_back({{"height_m", n.z}, {"position", Vec(n.position)}, {"junction_points", n.junction_points},
+                          {"leaf_directions", dirs}});
+  }
+  Json phytomers_json = Json::array();
+  for (const auto& p : phytomers) {
+    Json j = {{"phytomer", p.index},
+              {"node", Vec(p.node_position)},
+              {"collar", Vec(p.collar)},
+              {"node_height_m", Opt(p.node_height_m)},
+              {"internode_length_m", Opt(p.internode_length_m)},
+              {"stem_diameter_m", Opt(p.stem_diameter_m)}};
+    if (p.leaf) {
+      Json midrib = Json::array();
+      for (const auto& m : p.leaf->midrib) midrib.push_back(Vec(m));
+      j["leaf_length_m"] = p.leaf->length_m;
+      j["leaf_max_width_m"] = p.leaf->max_width_m;
+      j["leaf_area_m2"] = p.leaf->area_m2;
+      j["leaf_angle_deg"] = p.leaf->angle_deg;
+      j["leaf_azimuth_deg"] = p.leaf->azimuth_deg;
+      j["leaf_points"] = p.leaf->points;
+      j["midrib"] = midrib;
+    } else {
+      for (const char* k : {"leaf_length_m", "leaf_max_width_m", "leaf_area_m2", "leaf_angle_deg", "leaf_azimuth_deg"})
+        j[k] = nullptr;
+      j["leaf_points"] = 0;
+    }
+    phytomers_json.push_back(j);
+  }
+  int whorl = 0;
+  for (bool w : regions.whorl) whorl += w ? 1 : 0;
+  return {{"format", "phenopod.phytomers"},
+          {"version", 1},
+          {"status", status},
+          {"warnings", warnings},
+          {"plant_height_m", Opt(plant_height_m)},
+          {"stem_diameter_mean_m", Opt(stem_diameter_mean_m)},
+          {"stem_diameter_base_m", Opt(stem_diameter_base_m)},
+          {"internode_length_mean_m", Opt(internode_length_mean_m)},
+          {"node_count", node_count},
+          {"leaf_count", leaf_count},
+          {"leaf_area_total_m2", leaf_area_total_m2},
+          {"unreached_leaf_points", regions.unreached},
+          {"unreached_leaf_area_m2", unreached_leaf_area_m2},
+          {"whorl_points", whorl},
+          {"stem",
+           {{"base_z_m", stem.base_z},
+            {"top_z_m", stem.top_z},
+            {"segments", segments},
+            {"centre_line", centre},
+            {"centre_line_columns", {"x_m", "y_m", "z_m", "radius_m"}}}},
+          {"nodes", nodes_json},
+          {"phytomers", phytomers_json}};
+}
+
+}  // namespace phenopod
