@@ -6,6 +6,7 @@ phenopod_add_library(phenopod_core
     src/cli.cc
     src/colmap_tool.cc
     src/config.cc
+    src/config_subtree.cc
     src/geometry.cc
     src/hash.cc
     src/json_io.cc

@@ -74,3 +74,11 @@ set_tests_properties(workflow_slurm PROPERTIES LABELS slurm TIMEOUT 300 SKIP_RET
 add_test(NAME workflow_report
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/workflow/report.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
 set_tests_properties(workflow_report PROPERTIES LABELS workflow TIMEOUT 180 SKIP_RETURN_CODE 77)
+
+# ToF crop/weed recognition (issue #8): features against PCL and known answers, and a small
+# simulated row pass with bounded figures.
+phenopod_add_test(crop_tests
+  SOURCES
+    unit/crop_features_test.cc
+    unit/crop_pass_test.cc
+  DEPENDS phenopod_segment phenopod_simulate)

@@ -5,6 +5,7 @@
 #include "phenopod/core/logging.h"
 #include "phenopod/simulate/options.h"
 #include "phenopod/simulate/scan_writer.h"
+#include "phenopod/simulate/tof.h"
 
 namespace {
 
@@ -57,6 +58,12 @@ int main(int argc, char** argv) {
     campaign->add_option("--plants", plants, "plants per plot")->check(CLI::PositiveNumber)->capture_default_str();
     campaign->add_option("--heights", campaign_heights, "arm heights of each pod scan")->capture_default_str();
 
+    ScanFlags tof_flags;
+    std::string tof_crop = "broccoli";
+    CLI::App* tof = app.add_subcommand("tof", "a ToF row pass over broccoli or green bean under weeds (simulate.tof.*)");
+    AddScanFlags(*tof, tof_flags, "field");
+    tof->add_option("--crop", tof_crop, "broccoli or greenbean")->capture_default_str();
+
     app.parse(argc, argv);
     SetupLogging("simulate", ParseLogLevel(common.log_level));
 
@@ -72,6 +79,10 @@ int main(int argc, char** argv) {
     } else if (turntable->parsed()) {
       Print(WriteTurntableScan(options_for(turntable_flags), turntable_flags.seed,
                                identity_for(turntable_flags, "turntable"), turntable_flags.out, common.force));
+    } else if (tof->parsed()) {
+      const TofCrop crop = ParseTofCrop(tof_crop);
+      ScanIdentity id = identity_for(tof_flags, std::string("tof-") + TofCropName(crop));
+      Print(WriteTofScan(LoadTofSimOptions(common.config_file, common.sets), crop, tof_flags.seed, id, tof_flags.out, common.force));
     } else if (campaign->parsed()) {
       const SimulateOptions options = options_for(campaign_flags);
       for (int k = 1; k <= plots; ++k) {

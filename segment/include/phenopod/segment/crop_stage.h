@@ -1,0 +1,76 @@
+#pragma once
+// `segment crop --in WORK [--crop broccoli|greenbean]`: every ingested ToF frame of
+// WORK/reconstruct/frames/ through the paper's pipeline (crop.h), then plants merged across
+// frames by world position. Writes WORK/segment/crop/:
+//   <capture>.labels.png   8-bit labels (6 crop, 5 weed, 3 soil, 0 invalid), FORMATS.md
+//   <capture>.labels.pcd   the organized cloud with a `label` field (crop.write_clouds)
+//   detections.csv         per frame: frame,detection,x_m,y_m,z_m,u_px,v_px,pixels,area_cm2,
+//                          height_cm,touches_border (world frame; height above ground)
+//   frames.csv             frame,status,crop_px,weed_px,soil_px,invalid_px,detections,ms,message
+//                          (status ok or skipped, with the reason)
+//   crops.csv              FORMATS.md: scan_id,plot,plant,x_m,y_m,frames,area_cm2,height_cm
+//   crop.json              the stage marker, written last
+// `segment crop-evaluate` compares those with a simulated scan's gt/; `segment crop-bench`
+// times our neighbourhood search against PCL's kd-tree on the same frames.
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "phenopod/core/json_io.h"
+#include "phenopod/core/scan.h"
+#include "phenopod/segment/crop.h"
+
+namespace phenopod::crop {
+
+struct CropRequest {
+  std::filesystem::path work;
+  std::filesystem::path scan;   // empty: the scan.json that the reconstruct marker names
+  std::string crop;             // empty: the scan's crop
+  CropOptions options;
+  std::vector<std::string> command_line;
+  bool force = false;
+};
+
+void RunCropStage(const CropRequest& request);
+
+// The camera pose of capture `index` (scan.json's world_from_camera, else mount + cart motion).
+Eigen::Matrix4d CapturePose(const Scan& scan, size_t index);
+// The scan a completed reconstruct stage in `work` ingested (its marker names it).
+std::filesystem::path ScanOfWork(const std::filesystem::path& work);
+
+struct Detection {
+  int frame = 0;                 // index into the pass
+  Eigen::Vector3d centroid{0, 0, 0};  // world, metres
+  double u = 0, v = 0;           // image centroid, px (COLMAP centres)
+  int pixels = 0;
+  double area_m2 = 0;            // horizontal (top-view) area
+  double height_m = 0;           // 95th percentile of height above ground
+  bool touches_border = false;   // cut by the left or right image edge
+};
+
+struct PlantRow {
+  double x_m = 0, y_m = 0, area_m2 = 0, height_m = 0;
+  int frames = 0;
+};
+
+std::vector<Detection> FindDetections(const Frame& frame, const FrameResult& result, const Eigen::Matrix4d& world_from_camera,
+                                      const CropOptions& options);
+std::vector<PlantRow> MergeDetections(const std::vector<Detection>& detections, double merge_m);
+
+struct EvaluateRequest {
+  std::filesystem::path work;
+  std::filesystem::path gt;      // SCAN/gt
+  int min_leaf_px = 10;          // green-bean leaves with fewer visible pixels are not counted
+  double covered_fraction = 0.5; // a plant/leaf is detected when this share of its pixels is crop
+  double visible_fraction = 0.6; // a plant counts in a frame with this share of its best view
+  std::filesystem::path json_out;  // optional: figures as JSON
+};
+
+// Prints the paper's measures for our labels and for the Otsu-on-amplitude baseline; returns
+// the figures.
+Json EvaluateCrop(const EvaluateRequest& request, const CropOptions& options);
+
+}  // namespace phenopod::crop

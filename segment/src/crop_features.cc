@@ -1,0 +1,362 @@
+// Frame reading, options and the per-pixel features of the paper (crop.h).
+#include <pcl/kdtree/kdtree_flann.h>
+#include <pcl/point_cloud.h>
+#include <pcl/point_types.h>
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <numeric>
+#include <opencv2/imgproc.hpp>
+
+#include "phenopod/core/config_subtree.h"
+#include "phenopod/core/error.h"
+#include "phenopod/segment/crop.h"
+
+namespace phenopod::crop {
+
+const char* CropName(Crop crop) { return crop == Crop::kBroccoli ? "broccoli" : "greenbean"; }
+
+bool ParseCrop(const std::string& name, Crop* crop) {
+  if (name == "broccoli") *crop = Crop::kBroccoli;
+  else if (name == "greenbean") *crop = Crop::kGreenBean;
+  else return false;
+  return true;
+}
+
+void Thresholds::Declare(OptionSet& s, const std::string& p, bool with_gi, bool with_curvature) {
+  s.Add(p + ".max_gz", &max_gz, "depth Sobel magnitude G_z <= this, mm", AtLeast(0.0));
+  if (with_gi) s.Add(p + ".max_gi", &max_gi, "amplitude Sobel magnitude G_I <= this, 8-bit", AtLeast(0.0));
+  s.Add(p + ".min_nc", &min_nc, "3-D neighbour count N_C >= this", AtLeast(0));
+  if (with_curvature) s.Add(p + ".max_curvature", &max_curvature, "PCA curvature delta <= this", InRange(0.0, 1.0));
+  s.Add(p + ".min_api", &min_api, "amplitude percentile index API >= this", InRange(0.0, 1.0));
+}
+
+void GreenBeanOptions::Declare(OptionSet& s) {
+  const std::string p = "crop.greenbean.";
+  s1.Declare(s, p + "s1", true, true);
+  s2.Declare(s, p + "s2", true, true);
+  s.Add(p + "min_region_px", &min_region_px, "step 2: 2-D regions of S1/S2 below this are removed", AtLeast(1));
+  s.Add(p + "max_region_mean_gi", &max_region_mean_gi, "step 2: regions with a higher mean G_I are removed", AtLeast(0.0));
+  s.Add(p + "min_leaf_points", &min_leaf_points, "step 3: 3-D regions below this are removed", AtLeast(1));
+  s.Add(p + "expand_iterations", &expand_iterations, "step 4: 3-D expansion rounds", InRange(0, 100));
+  s.Add(p + "boundary_max_dz_mm", &boundary_max_dz_mm, "step 5 (Eq. 4): |Zq - Zp| <= this, mm", AtLeast(0.0));
+  s.Add(p + "boundary_max_gz", &boundary_max_gz, "step 5 (Eq. 5): G_zq <= this", AtLeast(0.0));
+  s.Add(p + "boundary_max_gi", &boundary_max_gi, "step 5 (Eq. 6): G_Iq <= this", AtLeast(0.0));
+  s.Add(p + "boundary_iterations", &boundary_iterations, "step 5 rounds", InRange(0, 100));
+}
+
+void BroccoliOptions::Declare(OptionSet& s) {
+  const std::string p = "crop.broccoli.";
+  s1.Declare(s, p + "s1", false, false);
+  s2.Declare(s, p + "s2", true, false);
+  s.Add(p + "opening_px", &opening_px, "step 2: opening structuring element side, px", InRange(1, 15));
+  s.Add(p + "min_region_px", &min_region_px, "step 2: 2-D regions below this are removed", AtLeast(1));
+  s.Add(p + "min_region_points", &min_region_points, "step 3: 3-D regions below this are removed", AtLeast(1));
+  s.Add(p + "expand_iterations", &expand_iterations, "step 4: 10 mm expansion rounds", InRange(0, 100));
+  s.Add(p + "dilation_min_api", &dilation_min_api, "step 5: dilation adds only pixels with API above this", InRange(0.0, 1.0));
+  s.Add(p + "dilation_iterations", &dilation_iterations, "step 5: 3x3 dilation rounds", InRange(0, 100));
+  s.Add(p + "dam_mm", &dam_mm, "step 6: flood climbs at most this per pixel step, mm", AtLeast(0.0));
+  s.Add(p + "min_plant_points", &min_plant_points, "step 6: 3-D regions below this are removed", AtLeast(1));
+}
+
+void CropOptions::Declare(OptionSet& s) {
+  s.Add("crop.frame_width", &frame_width, "expected frame width, px", InRange(8, 4096));
+  s.Add("crop.frame_height", &frame_height, "expected frame height, px", InRange(8, 4096));
+  s.Add("crop.amplitude_full_scale", &amplitude_full_scale, "PCD intensity that maps to 8-bit 255", GreaterThan(0.0));
+  s.Add("crop.saturation_amplitude", &saturation_amplitude, "8-bit amplitude at or above which a pixel is saturated noise", InRange(1.0, 256.0));
+  s.Add("crop.max_depth_m", &max_depth_m, "points deeper than this are noise, m", GreaterThan(0.0));
+  s.Add("crop.neighbour_radius_m", &neighbour_radius_m, "3-D neighbourhood radius, m", InRange(0.001, 0.1));
+  s.Add("crop.max_window_px", &max_window_px, "largest half-window of the neighbour search, px", InRange(1, 20));
+  s.Add("crop.curvature_min_neighbours", &curvature_min_neighbours, "delta needs this many neighbours", AtLeast(2));
+  s.Add("crop.min_region_points", &min_region_points, "3-D regions below this are sparse noise", AtLeast(1));
+  s.Add("crop.weed_min_height_m", &weed_min_height_m, "non-crop points higher than this above ground are weed, m", AtLeast(0.0));
+  s.Add("crop.min_detection_px", &min_detection_px, "crop components below this many pixels are not detections", AtLeast(1.0));
+  s.Add("crop.broccoli_merge_m", &broccoli_merge_m, "broccoli detections closer than this are one plant, m", GreaterThan(0.0));
+  s.Add("crop.greenbean_merge_m", &greenbean_merge_m, "green-bean detections closer than this are one canopy cluster, m", GreaterThan(0.0));
+  s.Add("crop.skip_bad_frames", &skip_bad_frames, "skip and list bad frames (false: the first bad frame is exit 3)");
+  s.Add("crop.max_skipped_fraction", &max_skipped_fraction, "more skipped frames than this fraction is exit 3", InRange(0.0, 1.0));
+  s.Add("crop.write_clouds", &write_clouds, "write <capture>.labels.pcd (labelled organized cloud)");
+  greenbean.Declare(s);
+  broccoli.Declare(s);
+}
+
+CropOptions LoadCropOptions(const std::string& config_file, const std::vector<std::string>& overrides) {
+  return LoadOptionsSubtree<CropOptions>("crop", config_file, overrides);
+}
+
+Frame FrameFromCloud(const PcdCloud& in, const std::filesystem::path& file, const CropOptions& o) {
+  if (static_cast<int>(in.width) != o.frame_width || static_cast<int>(in.height) != o.frame_height)
+    throw InputError(file, "frame is " + std::to_string(in.width) + "x" + std::to_string(in.height) + ", expected " +
+                               std::to_string(o.frame_width) + "x" + std::to_string(o.frame_height) +
+                               " (segment.crop.frame_width/frame_height; the thresholds assume this sensor)");
+  for (const char* field : {"x", "y", "z", "intensity"})
+    if (!in.Has(field)) throw InputError(file, std::string("frame has no '") + field + "' field (amplitude is 'intensity')");
+  Frame f;
+  f.width = static_cast<int>(in.width);
+  f.height = static_cast<int>(in.height);
+  const size_t n = f.size();
+  f.x.resize(n);
+  f.y.resize(n);
+  f.z.resize(n);
+  f.amplitude.resize(n);
+  f.valid.assign(n, 0);
+  const auto &x = in.Field("x"), &y = in.Field("y"), &z = in.Field("z"), &a = in.Field("intensity");
+  const std::vector<double>* valid = in.Has("valid") ? &in.Field("valid") : nullptr;
+  const double scale = 255.0 / o.amplitude_full_scale;
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  size_t finite = 0, kept = 0;
+  for (size_t i = 0; i < n; ++i) {
+    const bool ok = std::isfinite(x[i]) && std::isfinite(y[i]) && std::isfinite(z[i]) && z[i] > 0 &&
+                    (valid == nullptr || (*valid)[i] != 0);
+    finite += ok;
+    const double amp = std::isfinite(a[i]) ? std::min(255.0, std::max(0.0, a[i] * scale)) : 255.0;
+    f.amplitude[i] = static_cast<float>(amp);
+    // Initial noise filter: saturated amplitude, or deeper than max_depth_m.
+    const bool keep = ok && amp < o.saturation_amplitude && z[i] <= o.max_depth_m;
+    f.valid[i] = keep;
+    kept += keep;
+    f.x[i] = keep ? static_cast<float>(x[i]) : nan;
+    f.y[i] = keep ? static_cast<float>(y[i]) : nan;
+    f.z[i] = keep ? static_cast<float>(z[i]) : nan;
+  }
+  if (finite == 0) throw InputError(file, "no valid pixel in the frame (depth NaN or zero everywhere)");
+  if (kept == 0) throw InputError(file, "every pixel is saturated or deeper than segment.crop.max_depth_m");
+  return f;
+}
+
+Frame ReadFrame(const std::filesystem::path& pcd, const CropOptions& options) {
+  PcdReadOptions read;
+  read.require_organized = true;
+  return FrameFromCloud(ReadPcd(pcd, read), pcd, options);
+}
+
+namespace {
+
+// Focal length from the cloud itself: a pinhole ToF frame puts pixel (u, v) on the ray through
+// (x/z, y/z), so u + 0.5 - cx = f x/z; f is the median over pixels well off the centre column.
+double EstimateFocal(const Frame& fr) {
+  std::vector<double> fs;
+  const double cx = fr.width / 2.0;
+  for (int v = 0; v < fr.height; v += 2)
+    for (int u = 0; u < fr.width; u += 2) {
+      const size_t i = static_cast<size_t>(v) * fr.width + u;
+      if (!fr.valid[i]) continue;
+      const double du = u + 0.5 - cx, t = fr.x[i] / fr.z[i];
+      if (std::abs(du) > fr.width / 8.0 && std::abs(t) > 1e-6) fs.push_back(du / t);
+    }
+  if (fs.empty()) return 0.0;
+  std::nth_element(fs.begin(), fs.begin() + static_cast<long>(fs.size() / 2), fs.end());
+  return fs[fs.size() / 2];
+}
+
+struct Moments {
+  float sx = 0, sy = 0, sz = 0, sxx = 0, sxy = 0, sxz = 0, syy = 0, syz = 0, szz = 0;
+  void Add(float dx, float dy, float dz) {
+    sx += dx; sy += dy; sz += dz;
+    sxx += dx * dx; sxy += dx * dy; sxz += dx * dz; syy += dy * dy; syz += dy * dz; szz += dz * dz;
+  }
+};
+
+// delta from the moments of the offsets of n neighbours (the point itself is the origin).
+float Curvature(const Moments& m, int n) {
+  const float k = static_cast<float>(n + 1);
+  const float mx = m.sx / k, my = m.sy / k, mz = m.sz / k;
+  Eigen::Matrix3f c;
+  c(0, 0) = m.sxx / k - mx * mx;
+  c(0, 1) = c(1, 0) = m.sxy / k - mx * my;
+  c(0, 2) = c(2, 0) = m.sxz / k - mx * mz;
+  c(1, 1) = m.syy / k - my * my;
+  c(1, 2) = c(2, 1) = m.syz / k - my * mz;
+  c(2, 2) = m.szz / k - mz * mz;
+  const float trace = c.trace();
+  if (!(trace > 0)) return 0.0f;
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3f> es;
+  es.computeDirect(c, Eigen::EigenvaluesOnly);
+  return std::max(0.0f, es.eigenvalues()(0)) / trace;
+}
+
+void FinishFeatures(const Frame& fr, const CropOptions& o, const std::vector<Moments>& moments,
+                    std::vector<std::pair<int32_t, int32_t>>& pairs, Features* f) {
+  const size_t n = fr.size();
+  f->nc.assign(n, 0);
+  f->curvature.assign(n, std::numeric_limits<float>::quiet_NaN());
+  f->start.assign(n + 1, 0);
+  for (const auto& p : pairs) {
+    ++f->start[static_cast<size_t>(p.first) + 1];
+    ++f->start[static_cast<size_t>(p.second) + 1];
+  }
+  for (size_t i = 0; i < n; ++i) f->start[i + 1] += f->start[i];
+  f->adj.resize(static_cast<size_t>(f->start[n]));
+  std::vector<int32_t> fill(f->start.begin(), f->start.end() - 1);
+  for (const auto& p : pairs) {
+    f->adj[static_cast<size_t>(fill[static_cast<size_t>(p.first)]++)] = p.second;
+    f->adj[static_cast<size_t>(fill[static_cast<size_t>(p.second)]++)] = p.first;
+  }
+  for (size_t i = 0; i < n; ++i) {
+    const int count = f->start[i + 1] - f->start[i];
+    f->nc[i] = static_cast<uint16_t>(std::min(count, 65535));
+    if (fr.valid[i] && count >= o.curvature_min_neighbours) f->curvature[i] = Curvature(moments[i], count);
+  }
+}
+
+}  // namespace
+
+void ComputeNeighbours(const Frame& fr, const CropOptions& o, Features* f) {
+  const int w = fr.width, h = fr.height;
+  const size_t n = fr.size();
+  f->focal_px = EstimateFocal(fr);
+  const float r = static_cast<float>(o.neighbour_radius_m), r2 = r * r;
+  // Pixel offset bound of a neighbour q of p: |u_q - u_p| <= f r sqrt(1 + t^2) / min(z_p, z_q),
+  // t the largest |x/z| in the image, and z_q >= z_p - r.
+  const double half_fov = std::max(w, h) / 2.0 / std::max(f->focal_px, 1.0);
+  const double bound = std::max(f->focal_px, 1.0) * r * std::sqrt(1 + half_fov * half_fov);
+  std::vector<Moments> moments(n);
+  std::vector<std::pair<int32_t, int32_t>> pairs;
+  pairs.reserve(n * 8);
+  for (int v = 0; v < h; ++v) {
+    for (int u = 0; u < w; ++u) {
+      const size_t i = static_cast<size_t>(v) * w + u;
+      if (!fr.valid[i]) continue;
+      const float px = fr.x[i], py = fr.y[i], pz = fr.z[i];
+      const int win = std::min(o.max_window_px, static_cast<int>(std::ceil(bound / std::max(1e-3, static_cast<double>(pz - r)))));
+      // Forward half-window only: each pair is found once, from the point whose window holds
+      // the other (every point's window holds all of its neighbours).
+      for (int dv = 0; dv <= win && v + dv < h; ++dv) {
+        const int u0 = dv == 0 ? u + 1 : std::max(0, u - win), u1 = std::min(w - 1, u + win);
+        const size_t row = static_cast<size_t>(v + dv) * w;
+        for (int uu = u0; uu <= u1; ++uu) {
+          const size_t j = row + uu;
+          const float dx = fr.x[j] - px, dy = fr.y[j] - py, dz = fr.z[j] - pz;
+          if (!(dx * dx + dy * dy + dz * dz <= r2)) continue;  // NaN (invalid) fails too
+          moments[i].Add(dx, dy, dz);
+          moments[j].Add(-dx, -dy, -dz);
+          pairs.emplace_back(static_cast<int32_t>(i), static_cast<int32_t>(j));
+        }
+      }
+    }
+  }
+  FinishFeatures(fr, o, moments, pairs, f);
+}
+
+void ComputeNeighboursPcl(const Frame& fr, const CropOptions& o, Features* f) {
+  const size_t n = fr.size();
+  f->focal_px = EstimateFocal(fr);
+  pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
+  std::vector<int32_t> pixel;
+  for (size_t i = 0; i < n; ++i) {
+    if (!fr.valid[i]) continue;
+    cloud->push_back(pcl::PointXYZ(fr.x[i], fr.y[i], fr.z[i]));
+    pixel.push_back(static_cast<int32_t>(i));
+  }
+  pcl::KdTreeFLANN<pcl::PointXYZ> tree;
+  tree.setInputCloud(cloud);
+  std::vector<Moments> moments(n);
+  std::vector<std::pair<int32_t, int32_t>> pairs;
+  std::vector<int> idx;
+  std::vector<float> d2;
+  const float r = static_cast<float>(o.neighbour_radius_m);
+  for (size_t k = 0; k < cloud->size(); ++k) {
+    tree.radiusSearch(static_cast<int>(k), r, idx, d2);
+    const size_t i = static_cast<size_t>(pixel[k]);
+    for (int q : idx) {
+      const size_t j = static_cast<size_t>(pixel[static_cast<size_t>(q)]);
+      if (j == i) continue;
+      const float dx = fr.x[j] - fr.x[i], dy = fr.y[j] - fr.y[i], dz = fr.z[j] - fr.z[i];
+      if (!(dx * dx + dy * dy + dz * dz <= r * r)) continue;  // the same rule as ours, exactly
+      moments[i].Add(dx, dy, dz);
+      if (i < j) pairs.emplace_back(static_cast<int32_t>(i), static_cast<int32_t>(j));
+    }
+  }
+  FinishFeatures(fr, o, moments, pairs, f);
+}
+
+void RemoveSparseRegions(const CropOptions& o, const Features& f, Frame* fr) {
+  const size_t n = fr->size();
+  std::vector<int32_t> region(n, -1), stack;
+  std::vector<int32_t> members;
+  for (size_t s = 0; s < n; ++s) {
+    if (!fr->valid[s] || region[s] >= 0) continue;
+    members.clear();
+    stack.assign(1, static_cast<int32_t>(s));
+    region[s] = static_cast<int32_t>(s);
+    while (!stack.empty()) {
+      const int32_t i = stack.back();
+      stack.pop_back();
+      members.push_back(i);
+      for (int32_t k = f.start[static_cast<size_t>(i)]; k < f.start[static_cast<size_t>(i) + 1]; ++k) {
+        const int32_t j = f.adj[static_cast<size_t>(k)];
+        if (region[static_cast<size_t>(j)] < 0) {
+          region[static_cast<size_t>(j)] = static_cast<int32_t>(s);
+          stack.push_back(j);
+        }
+      }
+    }
+    if (static_cast<int>(members.size()) < o.min_region_points)
+      for (int32_t i : members) fr->valid[static_cast<size_t>(i)] = 0;
+  }
+}
+
+void ComputeGradients(const Frame& fr, Features* f) {
+  const int w = fr.width, h = fr.height;
+  // Invalid pixels take the mean of their valid 3x3 neighbours (else 0), so that a single
+  // saturated pixel inside a leaf does not read as a depth or amplitude edge.
+  cv::Mat depth(h, w, CV_32F), amp(h, w, CV_32F);
+  for (int v = 0; v < h; ++v)
+    for (int u = 0; u < w; ++u) {
+      const size_t i = static_cast<size_t>(v) * w + u;
+      if (fr.valid[i]) {
+        depth.at<float>(v, u) = fr.z[i] * 1000.0f;
+        amp.at<float>(v, u) = fr.amplitude[i];
+        continue;
+      }
+      float sd = 0, sa = 0;
+      int k = 0;
+      for (int dv = -1; dv <= 1; ++dv)
+        for (int du = -1; du <= 1; ++du) {
+          const int uu = u + du, vv = v + dv;
+          if (uu < 0 || vv < 0 || uu >= w || vv >= h) continue;
+          const size_t j = static_cast<size_t>(vv) * w + uu;
+          if (!fr.valid[j]) continue;
+          sd += fr.z[j] * 1000.0f;
+          sa += fr.amplitude[j];
+          ++k;
+        }
+      depth.at<float>(v, u) = k ? sd / k : 0.0f;
+      amp.at<float>(v, u) = k ? sa / k : 0.0f;
+    }
+  auto magnitude = [&](const cv::Mat& image, std::vector<float>* out) {
+    cv::Mat gx, gy, mag;
+    cv::Sobel(image, gx, CV_32F, 1, 0, 3, 1, 0, cv::BORDER_REPLICATE);
+    cv::Sobel(image, gy, CV_32F, 0, 1, 3, 1, 0, cv::BORDER_REPLICATE);
+    cv::magnitude(gx, gy, mag);
+    out->assign(mag.begin<float>(), mag.end<float>());
+  };
+  magnitude(depth, &f->gz);
+  magnitude(amp, &f->gi);
+}
+
+void ComputeApi(const Frame& fr, Features* f) {
+  const int w = fr.width, h = fr.height;
+  f->api.assign(fr.size(), 0.0f);
+  std::vector<int> hist(257);
+  for (int u = 0; u < w; ++u) {
+    std::fill(hist.begin(), hist.end(), 0);
+    int n = 0;
+    for (int v = 0; v < h; ++v) {
+      const size_t i = static_cast<size_t>(v) * w + u;
+      if (!fr.valid[i]) continue;
+      ++hist[static_cast<size_t>(std::lround(fr.amplitude[i])) + 1];
+      ++n;
+    }
+    if (n == 0) continue;
+    for (size_t b = 1; b < hist.size(); ++b) hist[b] += hist[b - 1];  // hist[a] = count below a
+    for (int v = 0; v < h; ++v) {
+      const size_t i = static_cast<size_t>(v) * w + u;
+      if (fr.valid[i]) f->api[i] = static_cast<float>(hist[static_cast<size_t>(std::lround(fr.amplitude[i]))]) / n;
+    }
+  }
+}
+
+}  // namespace phenopod::crop

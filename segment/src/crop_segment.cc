@@ -1,0 +1,243 @@
+// The paper's crop-specific segmentation steps (section 5.1) and the per-frame pipeline.
+#include <Eigen/Geometry>
+#include <chrono>
+#include <cmath>
+#include <algorithm>
+#include <deque>
+#include <limits>
+#include <opencv2/imgproc.hpp>
+
+#include "phenopod/segment/crop.h"
+
+namespace phenopod::crop {
+namespace {
+
+using Mask = std::vector<uint8_t>;
+
+bool Passes(const Thresholds& t, const Features& f, size_t i) {
+  if (!(f.gz[i] <= t.max_gz) || !(f.gi[i] <= t.max_gi) || f.nc[i] < t.min_nc || !(f.api[i] >= t.min_api)) return false;
+  // A curvature rule needs a defined delta (the paper: points without enough neighbours have
+  // no valid curvature); 1.0 means no rule.
+  if (t.max_curvature < 1.0 && !(f.curvature[i] <= t.max_curvature)) return false;
+  return true;
+}
+
+Mask Threshold(const Frame& fr, const Features& f, const Thresholds& t) {
+  Mask m(fr.size(), 0);
+  for (size_t i = 0; i < m.size(); ++i) m[i] = fr.valid[i] && Passes(t, f, i);
+  return m;
+}
+
+cv::Mat AsMat(const Frame& fr, Mask& m) { return cv::Mat(fr.height, fr.width, CV_8U, m.data()); }
+
+// Removes 8-connected 2-D regions under `min_px` (and, when max_mean_gi is given, those whose
+// mean G_I is higher).
+void FilterRegions2d(const Frame& fr, const Features& f, int min_px, double max_mean_gi, Mask* m) {
+  cv::Mat labels, stats, centroids;
+  const int count = cv::connectedComponentsWithStats(AsMat(fr, *m), labels, stats, centroids, 8, CV_32S);
+  std::vector<double> gi_sum(static_cast<size_t>(count), 0.0);
+  const int32_t* lab = labels.ptr<int32_t>(0);
+  if (max_mean_gi < 1e9)
+    for (size_t i = 0; i < m->size(); ++i) gi_sum[static_cast<size_t>(lab[i])] += f.gi[i];
+  std::vector<uint8_t> keep(static_cast<size_t>(count), 1);
+  for (int c = 1; c < count; ++c) {
+    const int area = stats.at<int>(c, cv::CC_STAT_AREA);
+    keep[static_cast<size_t>(c)] = area >= min_px && (max_mean_gi >= 1e9 || gi_sum[static_cast<size_t>(c)] / area <= max_mean_gi);
+  }
+  for (size_t i = 0; i < m->size(); ++i)
+    if ((*m)[i]) (*m)[i] = keep[static_cast<size_t>(lab[i])];
+}
+
+// Adds to `m` every 3-D neighbour that `allowed` accepts, repeatedly: until nothing changes
+// (rounds < 0) or for `rounds` rounds.
+template <class Allowed>
+void Grow3d(const Features& f, int rounds, Mask* m, Allowed allowed) {
+  std::vector<int32_t> front, next;
+  for (size_t i = 0; i < m->size(); ++i)
+    if ((*m)[i]) front.push_back(static_cast<int32_t>(i));
+  for (int round = 0; (rounds < 0 || round < rounds) && !front.empty(); ++round) {
+    next.clear();
+    for (int32_t p : front)
+      for (int32_t k = f.start[static_cast<size_t>(p)]; k < f.start[static_cast<size_t>(p) + 1]; ++k) {
+        const int32_t q = f.adj[static_cast<size_t>(k)];
+        if ((*m)[static_cast<size_t>(q)] || !allowed(p, q)) continue;
+        (*m)[static_cast<size_t>(q)] = 1;
+        next.push_back(q);
+      }
+    front.swap(next);
+  }
+}
+
+// Removes 3-D regions (10 mm connectivity) of `m` with fewer than `min_points` points.
+void FilterRegions3d(const Features& f, int min_points, Mask* m) {
+  const size_t n = m->size();
+  std::vector<uint8_t> seen(n, 0);
+  std::vector<int32_t> stack, members;
+  for (size_t s = 0; s < n; ++s) {
+    if (!(*m)[s] || seen[s]) continue;
+    members.clear();
+    stack.assign(1, static_cast<int32_t>(s));
+    seen[s] = 1;
+    while (!stack.empty()) {
+      const int32_t p = stack.back();
+      stack.pop_back();
+      members.push_back(p);
+      for (int32_t k = f.start[static_cast<size_t>(p)]; k < f.start[static_cast<size_t>(p) + 1]; ++k) {
+        const int32_t q = f.adj[static_cast<size_t>(k)];
+        if ((*m)[static_cast<size_t>(q)] && !seen[static_cast<size_t>(q)]) {
+          seen[static_cast<size_t>(q)] = 1;
+          stack.push_back(q);
+        }
+      }
+    }
+    if (static_cast<int>(members.size()) < min_points)
+      for (int32_t p : members) (*m)[static_cast<size_t>(p)] = 0;
+  }
+}
+
+}  // namespace
+
+Mask SegmentGreenBean(const Frame& fr, const Features& f, const GreenBeanOptions& o) {
+  // Step 1: S1 and S2 (Eqs. 2-3).
+  Mask s1 = Threshold(fr, f, o.s1), s2 = Threshold(fr, f, o.s2);
+  // Step 2: 2-D regions that are small or not smooth in amplitude are removed: S11, S21.
+  FilterRegions2d(fr, f, o.min_region_px, o.max_region_mean_gi, &s1);
+  FilterRegions2d(fr, f, o.min_region_px, o.max_region_mean_gi, &s2);
+  // Step 3: grow S11 in 3-D into S21 until no point is added, then drop small 3-D regions: S12.
+  Grow3d(f, -1, &s1, [&](int32_t, int32_t q) { return s2[static_cast<size_t>(q)] != 0; });
+  FilterRegions3d(f, o.min_leaf_points, &s1);
+  // Step 4: add every 3-D neighbour (a removed point within 10 mm), five times: S13.
+  Grow3d(f, o.expand_iterations, &s1, [&](int32_t, int32_t q) { return fr.valid[static_cast<size_t>(q)] != 0; });
+  // Step 5: boundary recovery under Eqs. 4-6, five times.
+  const float dz = static_cast<float>(o.boundary_max_dz_mm / 1000.0);
+  Grow3d(f, o.boundary_iterations, &s1, [&](int32_t p, int32_t q) {
+    const size_t pi = static_cast<size_t>(p), qi = static_cast<size_t>(q);
+    return std::abs(fr.z[qi] - fr.z[pi]) <= dz && f.gz[qi] <= o.boundary_max_gz && f.gi[qi] <= o.boundary_max_gi;
+  });
+  return s1;
+}
+
+Mask SegmentBroccoli(const Frame& fr, const Features& f, const std::vector<float>& height_mm, const BroccoliOptions& o) {
+  const int w = fr.width, h = fr.height;
+  // Step 1: S1 and S2 (Eqs. 7-8).
+  Mask s1 = Threshold(fr, f, o.s1), s2 = Threshold(fr, f, o.s2);
+  // Step 2: opening with a square element, then 2-D regions under min_region_px removed: S12.
+  {
+    cv::Mat m = AsMat(fr, s1);
+    cv::morphologyEx(m, m, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(o.opening_px, o.opening_px)));
+  }
+  FilterRegions2d(fr, f, o.min_region_px, 1e9, &s1);
+  // Step 3: grow in 3-D into S2 until nothing is added; 3-D regions under 30 points removed: S13.
+  Grow3d(f, -1, &s1, [&](int32_t, int32_t q) { return s2[static_cast<size_t>(q)] != 0; });
+  FilterRegions3d(f, o.min_region_points, &s1);
+  // Step 4: any valid point within 10 mm of the foreground, twice: S14.
+  Grow3d(f, o.expand_iterations, &s1, [&](int32_t, int32_t q) { return fr.valid[static_cast<size_t>(q)] != 0; });
+  const Mask s14 = s1;
+  // Step 5: 3x3 dilation restricted to API > dilation_min_api, five times: S15.
+  Mask s15 = s1;
+  {
+    Mask grown(s15.size());
+    for (int it = 0; it < o.dilation_iterations; ++it) {
+      cv::Mat src = AsMat(fr, s15), dst(h, w, CV_8U, grown.data());
+      cv::dilate(src, dst, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3)));
+      for (size_t i = 0; i < s15.size(); ++i)
+        s15[i] = s15[i] || (grown[i] && fr.valid[i] && f.api[i] > o.dilation_min_api);
+    }
+  }
+  // Step 6: flood from the border background of S14; water moves to a 4-neighbour whose height
+  // is at most dam_mm above the pixel it is on. Invalid pixels pass water on at its level.
+  std::vector<float> level(s15.size(), std::numeric_limits<float>::quiet_NaN());
+  std::vector<uint8_t> wet(s15.size(), 0);
+  std::deque<int32_t> queue;
+  // An invalid seed holds water at ground level: the frame's 5th-percentile height.
+  float ground = 0;
+  {
+    std::vector<float> hs;
+    for (size_t i = 0; i < s15.size(); i += 3)
+      if (fr.valid[i]) hs.push_back(height_mm[i]);
+    if (!hs.empty()) {
+      std::nth_element(hs.begin(), hs.begin() + static_cast<long>(hs.size() / 20), hs.end());
+      ground = hs[hs.size() / 20];
+    }
+  }
+  auto seed = [&](int u, int v) {
+    const size_t i = static_cast<size_t>(v) * w + u;
+    if (s14[i] || wet[i]) return;
+    wet[i] = 1;
+    level[i] = fr.valid[i] ? height_mm[i] : ground;
+    queue.push_back(static_cast<int32_t>(i));
+  };
+  for (int u = 0; u < w; ++u) seed(u, 0), seed(u, h - 1);
+  for (int v = 0; v < h; ++v) seed(0, v), seed(w - 1, v);
+  const float dam = static_cast<float>(o.dam_mm);
+  while (!queue.empty()) {
+    const int32_t p = queue.front();
+    queue.pop_front();
+    const int u = p % w, v = p / w;
+    const int nu[4] = {u - 1, u + 1, u, u}, nv[4] = {v, v, v - 1, v + 1};
+    for (int k = 0; k < 4; ++k) {
+      if (nu[k] < 0 || nv[k] < 0 || nu[k] >= w || nv[k] >= h) continue;
+      const size_t q = static_cast<size_t>(nv[k]) * w + nu[k];
+      if (wet[q]) continue;
+      const float lp = level[static_cast<size_t>(p)];
+      if (fr.valid[q]) {
+        if (!(height_mm[q] <= lp + dam)) continue;
+        level[q] = height_mm[q];
+      } else {
+        level[q] = lp;
+      }
+      wet[q] = 1;
+      queue.push_back(static_cast<int32_t>(q));
+    }
+  }
+  Mask out(s15.size(), 0);
+  for (size_t i = 0; i < out.size(); ++i) out[i] = s15[i] && !wet[i] && fr.valid[i];
+  FilterRegions3d(f, o.min_plant_points, &out);
+  return out;
+}
+
+FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_camera, const CropOptions& o,
+                         bool pcl_baseline) {
+  using Clock = std::chrono::steady_clock;
+  auto ms = [](Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double, std::milli>(b - a).count(); };
+  FrameResult r;
+  Features f;
+  const auto t0 = Clock::now();
+  if (pcl_baseline) ComputeNeighboursPcl(fr, o, &f);
+  else ComputeNeighbours(fr, o, &f);
+  const auto t1 = Clock::now();
+  RemoveSparseRegions(o, f, &fr);
+  const auto t2 = Clock::now();
+  ComputeGradients(fr, &f);
+  const auto t3 = Clock::now();
+  ComputeApi(fr, &f);
+  const auto t4 = Clock::now();
+  const size_t n = fr.size();
+  r.height_m.assign(n, std::numeric_limits<float>::quiet_NaN());
+  std::vector<float> height_mm(n, 0.0f);
+  const Eigen::Matrix4f m = world_from_camera.cast<float>();
+  for (size_t i = 0; i < n; ++i) {
+    if (!fr.valid[i]) continue;
+    const float z = m(2, 0) * fr.x[i] + m(2, 1) * fr.y[i] + m(2, 2) * fr.z[i] + m(2, 3);
+    r.height_m[i] = z;
+    height_mm[i] = z * 1000.0f;
+  }
+  const std::vector<uint8_t> mask = crop == Crop::kBroccoli ? SegmentBroccoli(fr, f, height_mm, o.broccoli)
+                                                            : SegmentGreenBean(fr, f, o.greenbean);
+  r.labels.assign(n, 0);
+  for (size_t i = 0; i < n; ++i) {
+    if (!fr.valid[i]) continue;
+    r.labels[i] = mask[i] ? 6 : (r.height_m[i] > o.weed_min_height_m ? 5 : 3);
+  }
+  const auto t5 = Clock::now();
+  r.focal_px = f.focal_px;
+  r.times.neighbours = ms(t0, t1);
+  r.times.noise = ms(t1, t2);
+  r.times.gradients = ms(t2, t3);
+  r.times.api = ms(t3, t4);
+  r.times.segment = ms(t4, t5);
+  r.times.total = ms(t0, t5);
+  return r;
+}
+
+}  // namespace phenopod::crop
