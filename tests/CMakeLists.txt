@@ -88,3 +88,11 @@ phenopod_add_test(segment_tests
 add_test(NAME segment_sample_end_to_end
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/segment_sample.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
 set_tests_properties(segment_sample_end_to_end PROPERTIES TIMEOUT 600)
+
+# ToF crop/weed recognition (issue #8): features against PCL and known answers, and a small
+# simulated row pass with bounded figures.
+phenopod_add_test(crop_tests
+  SOURCES
+    unit/crop_features_test.cc
+    unit/crop_pass_test.cc
+  DEPENDS phenopod_segment phenopod_simulate)

@@ -4,12 +4,17 @@
 #include "phenopod/core/cli.h"
 #include "phenopod/core/logging.h"
 #include "phenopod/core/stage.h"
+#include "phenopod/segment/crop.h"
 #include "phenopod/segment/evaluate.h"
 #include "phenopod/segment/segment.h"
 #include "phenopod/segment/train.h"
 
 int main(int argc, char** argv) {
   using namespace phenopod;
+  // `segment crop|crop-evaluate|crop-bench ...`: ToF crop/weed recognition (issue #8).
+  if (argc > 1 && (std::string(argv[1]) == "crop" || std::string(argv[1]) == "crop-evaluate" ||
+                   std::string(argv[1]) == "crop-bench"))
+    return crop::RunCropCommand(argc, argv);
   return RunTool("segment", [&](CLI::App& app) {
     app.description("WORK/reconstruct/cloud.ply -> stem/leaf labels in WORK/segment/ (FORMATS.md).");
     CommonOptions common;
