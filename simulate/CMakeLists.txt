@@ -13,6 +13,7 @@ phenopod_add_library(phenopod_simulate
     src/options.cc
     src/plant.cc
     src/render.cc
+    src/rgbd.cc
     src/scene.cc
     src/sensors.cc
     src/scan_writer.cc

@@ -4,6 +4,7 @@
 #include "phenopod/core/cli.h"
 #include "phenopod/core/logging.h"
 #include "phenopod/simulate/options.h"
+#include "phenopod/simulate/rgbd.h"
 #include "phenopod/simulate/scan_writer.h"
 
 namespace {
@@ -57,6 +58,14 @@ int main(int argc, char** argv) {
     campaign->add_option("--plants", plants, "plants per plot")->check(CLI::PositiveNumber)->capture_default_str();
     campaign->add_option("--heights", campaign_heights, "arm heights of each pod scan")->capture_default_str();
 
+    ScanFlags rgbd_flags;
+    RgbdOptions rgbd_options;
+    CLI::App* rgbd = app.add_subcommand("rgbd", "greenhouse paprika RGB-D frames with per-leaf ground truth (docs/leaves.md)");
+    rgbd->add_option("--seed", rgbd_flags.seed, "scene seed; the same seed gives the same bytes")->capture_default_str();
+    rgbd->add_option("--out", rgbd_flags.out, "output scan folder")->required();
+    rgbd->add_option("--plot", rgbd_flags.identity.plot, "plot id written into scan.json")->capture_default_str();
+    rgbd->add_option("--frames", rgbd_options.frames, "frames, each a new arrangement of plants")->check(CLI::PositiveNumber)->capture_default_str();
+
     app.parse(argc, argv);
     SetupLogging("simulate", ParseLogLevel(common.log_level));
 
@@ -72,6 +81,8 @@ int main(int argc, char** argv) {
     } else if (turntable->parsed()) {
       Print(WriteTurntableScan(options_for(turntable_flags), turntable_flags.seed,
                                identity_for(turntable_flags, "turntable"), turntable_flags.out, common.force));
+    } else if (rgbd->parsed()) {
+      Print(WriteRgbdScan(rgbd_options, rgbd_flags.seed, identity_for(rgbd_flags, "rgbd"), rgbd_flags.out, common.force));
     } else if (campaign->parsed()) {
       const SimulateOptions options = options_for(campaign_flags);
       for (int k = 1; k <= plots; ++k) {
