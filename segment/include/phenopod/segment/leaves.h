@@ -1,0 +1,98 @@
+#pragma once
+// Individual leaves from single RGB-D frames (issue #9; paper 002, Xia et al. 2015):
+//   1. background removal: mean shift on the depth image mapped to 8 bits (s_p = 12, s_r = 6),
+//      then a vegetation test of each segment's mean colour;
+//   2. Xu & Prince's gradient vector flow (GVF) of the filtered depth's edge map;
+//   3. centres of divergence (Eqs. 3-6) thinned by a distance threshold;
+//   4. one GVF active contour per centre -> leaf boundaries;
+//   5. per leaf: mask, 3-D points, area from a triangulated surface, PCA normal and angle.
+// See docs/leaves.md for the options, artefacts and measured figures.
+
+#include <array>
+#include <cstdint>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "phenopod/core/config.h"
+
+namespace phenopod {
+
+enum class VegetationIndex { kExG, kExGR, kNGRDI };
+
+struct LeavesOptions {
+  static constexpr const char* kSection = "segment";  // keys live under segment.leaves
+
+  double depth_min_m = 0.5;        // depth mapped to grey 0 (nearer = invalid)
+  double depth_max_m = 2.5;        // depth mapped to grey 255 (farther = invalid)
+  int spatial_radius = 12;         // mean shift s_p, pixels (paper: 12)
+  int range_radius = 6;            // mean shift s_r, grey levels of the 8-bit depth (paper: 6)
+  int pyramid_levels = 1;          // cv::pyrMeanShiftFiltering maxLevel (0 = full resolution only)
+  int segment_merge_levels = 1;    // neighbours whose filtered grey differs by <= this join a segment
+  VegetationIndex index = VegetationIndex::kExG;
+  double segment_threshold = 0.35; // segment is vegetation when its mean index >= this
+  double pixel_threshold = 0.15;   // and a pixel in it when its own index >= this
+  int min_segment_px = 40;         // smaller segments are dropped
+  double edge_saturation_m = 0.006;  // depth step per pixel that counts as a full edge
+  double gvf_mu = 0.2;             // Xu & Prince regularisation
+  int gvf_iterations = 60;
+  double gvf_scale = 0.5;          // GVF grid relative to the image (speed)
+  double cod_min_distance_px = 9;  // centres of divergence closer than this are thinned
+  int snake_points = 32;
+  int snake_iterations = 70;
+  double snake_alpha = 0.15;       // elasticity
+  double snake_init_radius_px = 2.5;
+  double merge_iou = 0.5;          // contours of one leaf converging on each other are merged
+  int min_leaf_px = 60;            // smaller leaves are dropped (the paper ignored small leaves)
+  double smooth_sigma_px = 2.0;    // depth smoothing inside a leaf before triangulation
+  double camera_pitch_deg = 30;    // camera looks this far down with no roll (angles to vertical)
+
+  void Declare(OptionSet& s);
+  void Check() const { CheckDeclared(*this); }
+};
+
+// One frame as the method sees it: organized camera-frame points (NaN = no depth) and colour.
+struct LeafFrame {
+  std::string id;
+  int width = 0, height = 0;
+  std::vector<float> x, y, z;
+  std::vector<uint8_t> red, green, blue;
+};
+
+struct LeafMeasure {
+  int id = 0;
+  double area_cm2 = 0;
+  double angle_deg = 0;   // angle of the PCA normal to vertical (0 = horizontal blade)
+  double u_px = 0, v_px = 0;  // centroid, COLMAP pixel convention (top-left centre at 0.5)
+  int points = 0;         // valid 3-D points
+  int pixels = 0;
+  bool occluded = false;  // guessed: part of its boundary borders a nearer leaf
+  std::vector<cv::Point> contour;
+};
+
+struct LeafStepTimes {
+  double mean_shift_ms = 0, vegetation_ms = 0, gvf_ms = 0, cod_ms = 0, snakes_ms = 0, measure_ms = 0;
+  double total() const { return mean_shift_ms + vegetation_ms + gvf_ms + cod_ms + snakes_ms + measure_ms; }
+};
+
+struct LeafResult {
+  cv::Mat instances;   // CV_16U, 0 = none
+  cv::Mat vegetation;  // CV_8U 0/255, after background removal
+  std::vector<cv::Point2f> seeds;
+  std::vector<LeafMeasure> leaves;
+  LeafStepTimes times;
+};
+
+// The method on one frame. Throws InputError(frame.id...) for a frame it cannot use.
+LeafResult SegmentLeaves(const LeafFrame& frame, const LeavesOptions& options);
+
+// Baseline for the bench: OpenCV's pyrMeanShiftFiltering at full resolution (maxLevel 0).
+double MeanShiftBaselineMs(const LeafFrame& frame, const LeavesOptions& options);
+
+// Command lines (`segment leaves ...`, `segment leaves-evaluate ...`); argv[0] is the subcommand.
+int LeavesMain(int argc, char** argv);
+int LeavesEvaluateMain(int argc, char** argv);
+
+}  // namespace phenopod

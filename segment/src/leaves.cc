@@ -1,0 +1,507 @@
+// The leaf method itself (leaves.h). OpenCV provides the mean shift filter
+// (cv::pyrMeanShiftFiltering, what the paper used), morphology, polygon filling and drawing. It
+// has no gradient vector flow, no centre of divergence and no GVF snake (its old cvSnakeImage
+// was a greedy snake on image energy and is gone from OpenCV 4), so those are written here.
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <numeric>
+#include <opencv2/imgproc.hpp>
+
+#include "phenopod/core/error.h"
+#include "phenopod/core/logging.h"
+#include "phenopod/segment/leaves.h"
+
+namespace phenopod {
+
+void LeavesOptions::Declare(OptionSet& s) {
+  s.Add("leaves.depth_min_m", &depth_min_m, "depth mapped to grey 0 for mean shift, m", GreaterThan(0.0));
+  s.Add("leaves.depth_max_m", &depth_max_m, "depth mapped to grey 255 for mean shift, m", GreaterThan(0.0));
+  s.AddOrdered("leaves.depth_min_m", &depth_min_m, "leaves.depth_max_m", &depth_max_m, true);
+  s.Add("leaves.mean_shift.spatial_radius", &spatial_radius, "mean shift spatial radius s_p, px (paper: 12)", InRange(1, 64));
+  s.Add("leaves.mean_shift.range_radius", &range_radius, "mean shift range radius s_r, 8-bit grey levels (paper: 6)", InRange(1, 128));
+  s.Add("leaves.mean_shift.pyramid_levels", &pyramid_levels, "pyrMeanShiftFiltering maxLevel (0 = full resolution)", InRange(0, 4));
+  s.Add("leaves.mean_shift.merge_levels", &segment_merge_levels, "filtered grey difference that still joins a segment", InRange(0, 32));
+  s.AddChoice("leaves.vegetation.index", &index,
+              {{"exg", VegetationIndex::kExG}, {"exgr", VegetationIndex::kExGR}, {"ngrdi", VegetationIndex::kNGRDI}},
+              "colour index of the vegetation test (chromatic ExG, ExG-ExR, NGRDI)");
+  s.Add("leaves.vegetation.segment_threshold", &segment_threshold, "a segment is vegetation when its mean index is >= this", InRange(-2.0, 3.0));
+  s.Add("leaves.vegetation.pixel_threshold", &pixel_threshold, "a vegetation segment's pixel is kept when its index is >= this", InRange(-2.0, 3.0));
+  s.Add("leaves.vegetation.min_segment_px", &min_segment_px, "smaller mean-shift segments are background", AtLeast(1));
+  s.Add("leaves.gvf.edge_saturation_m", &edge_saturation_m, "depth step per pixel that is a full edge in the GVF edge map, m", GreaterThan(0.0));
+  s.Add("leaves.gvf.mu", &gvf_mu, "Xu & Prince GVF regularisation mu (stable for <= 0.25)", InRange(0.01, 0.25));
+  s.Add("leaves.gvf.iterations", &gvf_iterations, "GVF diffusion iterations", InRange(1, 2000));
+  s.Add("leaves.gvf.scale", &gvf_scale, "GVF grid size relative to the image", InRange(0.25, 1.0));
+  s.Add("leaves.cod.min_distance_px", &cod_min_distance_px, "centres of divergence closer than this are thinned, px", GreaterThan(0.0));
+  s.Add("leaves.snake.points", &snake_points, "contour points of each active contour", InRange(8, 512));
+  s.Add("leaves.snake.iterations", &snake_iterations, "active contour iterations", InRange(1, 1000));
+  s.Add("leaves.snake.alpha", &snake_alpha, "active contour elasticity", InRange(0.0, 0.5));
+  s.Add("leaves.snake.init_radius_px", &snake_init_radius_px, "radius of the initial circle, px", GreaterThan(0.0));
+  s.Add("leaves.merge_iou", &merge_iou, "contours overlapping at this IoU are one leaf", InRange(0.05, 1.0));
+  s.Add("leaves.min_leaf_px", &min_leaf_px, "smaller leaves are dropped, px", AtLeast(1));
+  s.Add("leaves.area.smooth_sigma_px", &smooth_sigma_px, "depth smoothing inside a leaf before triangulation, px", InRange(0.0, 10.0));
+  s.Add("leaves.camera_pitch_deg", &camera_pitch_deg, "camera pitch below horizontal (no roll), for angles to vertical", InRange(-90.0, 90.0));
+}
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double Ms(Clock::time_point a) { return std::chrono::duration<double, std::milli>(Clock::now() - a).count(); }
+
+float Index(VegetationIndex index, float r, float g, float b) {
+  const float sum = r + g + b + 1e-3f;
+  const float rn = r / sum, gn = g / sum, bn = b / sum;
+  switch (index) {
+    case VegetationIndex::kExG: return 2 * gn - rn - bn;
+    case VegetationIndex::kExGR: return (2 * gn - rn - bn) - (1.4f * rn - gn);
+    case VegetationIndex::kNGRDI: return (g - r) / (g + r + 1e-3f);
+  }
+  return 0;
+}
+
+// Depth mapped to 8 bits as the paper's OpenCV pipeline did (0 = no reading), replicated into 3
+// channels because pyrMeanShiftFiltering takes CV_8UC3 only.
+cv::Mat GreyDepth(const LeafFrame& f, const LeavesOptions& o) {
+  cv::Mat grey(f.height, f.width, CV_8UC3);
+  const double scale = 254.0 / (o.depth_max_m - o.depth_min_m);
+  for (int r = 0; r < f.height; ++r) {
+    cv::Vec3b* row = grey.ptr<cv::Vec3b>(r);
+    for (int c = 0; c < f.width; ++c) {
+      const float z = f.z[static_cast<size_t>(r) * f.width + c];
+      uint8_t v = 0;
+      if (z == z && z >= o.depth_min_m && z <= o.depth_max_m) v = static_cast<uint8_t>(1 + std::lround((z - o.depth_min_m) * scale));
+      row[c] = cv::Vec3b(v, v, v);
+    }
+  }
+  return grey;
+}
+
+// OpenCV compares colours by Euclidean distance over 3 channels; for a grey replicated 3 times
+// that is sqrt(3) times the grey difference, so the paper's s_r on grey is s_r * sqrt(3) here.
+double OpenCvRange(const LeavesOptions& o) { return o.range_radius * std::sqrt(3.0); }
+
+// Segments: 4-connected components of equal filtered grey (within merge_levels). BFS with an
+// explicit queue; labels from 1, 0 for pixels without depth.
+int LabelSegments(const cv::Mat& filtered, int tolerance, cv::Mat* labels) {
+  *labels = cv::Mat(filtered.size(), CV_32S, cv::Scalar(0));
+  std::vector<int> queue;
+  queue.reserve(static_cast<size_t>(filtered.total()));
+  int next = 0;
+  const int w = filtered.cols, h = filtered.rows;
+  int* lab = labels->ptr<int>(0);
+  const cv::Vec3b* g = filtered.ptr<cv::Vec3b>(0);
+  for (int start = 0; start < w * h; ++start) {
+    if (lab[start] || g[start][0] == 0) continue;
+    lab[start] = ++next;
+    queue.clear();
+    queue.push_back(start);
+    for (size_t q = 0; q < queue.size(); ++q) {
+      const int p = queue[q], px = p % w, py = p / w;
+      const int nb[4] = {px > 0 ? p - 1 : -1, px + 1 < w ? p + 1 : -1, py > 0 ? p - w : -1, py + 1 < h ? p + w : -1};
+      for (int n : nb) {
+        if (n < 0 || lab[n] || g[n][0] == 0) continue;
+        if (std::abs(int(g[n][0]) - int(g[p][0])) > tolerance) continue;
+        lab[n] = next;
+        queue.push_back(n);
+      }
+    }
+  }
+  return next;
+}
+
+float Bilinear(const cv::Mat& m, float x, float y) {
+  x = std::clamp(x, 0.0f, float(m.cols - 1.001f));
+  y = std::clamp(y, 0.0f, float(m.rows - 1.001f));
+  const int x0 = int(x), y0 = int(y);
+  const float ax = x - x0, ay = y - y0;
+  const float* r0 = m.ptr<float>(y0);
+  const float* r1 = m.ptr<float>(y0 + 1);
+  return (1 - ay) * ((1 - ax) * r0[x0] + ax * r0[x0 + 1]) + ay * ((1 - ax) * r1[x0] + ax * r1[x0 + 1]);
+}
+
+// Xu & Prince (1998) GVF: u_t = mu lap(u) - (u - f_x)(f_x^2 + f_y^2), explicit, dt = 1.
+// Written here: OpenCV has no GVF. One pass over contiguous rows per iteration, borders clamped.
+void Gvf(const cv::Mat& edge, double mu, int iterations, cv::Mat* u_out, cv::Mat* v_out) {
+  cv::Mat fx, fy;
+  cv::Sobel(edge, fx, CV_32F, 1, 0, 3, 1.0 / 8);
+  cv::Sobel(edge, fy, CV_32F, 0, 1, 3, 1.0 / 8);
+  cv::Mat mag = fx.mul(fx) + fy.mul(fy);
+  cv::Mat u = fx.clone(), v = fy.clone(), un(u.size(), CV_32F), vn(v.size(), CV_32F);
+  const int w = u.cols, h = u.rows;
+  const float m = static_cast<float>(mu);
+  for (int it = 0; it < iterations; ++it) {
+    for (int y = 0; y < h; ++y) {
+      const float* uc = u.ptr<float>(y);
+      const float* uu = u.ptr<float>(std::max(y - 1, 0));
+      const float* ud = u.ptr<float>(std::min(y + 1, h - 1));
+      const float* vc = v.ptr<float>(y);
+      const float* vu = v.ptr<float>(std::max(y - 1, 0));
+      const float* vd = v.ptr<float>(std::min(y + 1, h - 1));
+      const float* fxr = fx.ptr<float>(y);
+      const float* fyr = fy.ptr<float>(y);
+      const float* mr = mag.ptr<float>(y);
+      float* uo = un.ptr<float>(y);
+      float* vo = vn.ptr<float>(y);
+      for (int x = 0; x < w; ++x) {
+        const int xl = x > 0 ? x - 1 : 0, xr = x + 1 < w ? x + 1 : w - 1;
+        const float lu = uc[xl] + uc[xr] + uu[x] + ud[x] - 4 * uc[x];
+        const float lv = vc[xl] + vc[xr] + vu[x] + vd[x] - 4 * vc[x];
+        uo[x] = uc[x] + m * lu - (uc[x] - fxr[x]) * mr[x];
+        vo[x] = vc[x] + m * lv - (vc[x] - fyr[x]) * mr[x];
+      }
+    }
+    std::swap(u, un);
+    std::swap(v, vn);
+  }
+  *u_out = u;
+  *v_out = v;
+}
+
+int Sign(float x) { return (x > 0) - (x < 0); }
+
+}  // namespace
+
+double MeanShiftBaselineMs(const LeafFrame& frame, const LeavesOptions& o) {
+  const cv::Mat grey = GreyDepth(frame, o);
+  cv::Mat filtered;
+  const auto t = Clock::now();
+  cv::pyrMeanShiftFiltering(grey, filtered, o.spatial_radius, OpenCvRange(o), 0);
+  return Ms(t);
+}
+
+LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
+  const int w = f.width, h = f.height;
+  const size_t n = static_cast<size_t>(w) * h;
+  if (w < 16 || h < 16 || f.z.size() != n || f.red.size() != n)
+    throw InputError(f.id, "frame is " + std::to_string(w) + "x" + std::to_string(h) + " with inconsistent channels");
+  size_t valid = 0;
+  for (float z : f.z) valid += (z == z && z > 0);
+  if (valid == 0) throw InputError(f.id, "no valid depth pixel in the frame");
+  LeafResult res;
+
+  // 1. Mean shift on the 8-bit depth, segments, vegetation test per segment.
+  auto t = Clock::now();
+  const cv::Mat grey = GreyDepth(f, o);
+  cv::Mat filtered;
+  cv::pyrMeanShiftFiltering(grey, filtered, o.spatial_radius, OpenCvRange(o), o.pyramid_levels);
+  for (size_t i = 0; i < n; ++i)  // pixels without depth stay background
+    if (grey.ptr<cv::Vec3b>(0)[i][0] == 0) filtered.ptr<cv::Vec3b>(0)[i] = cv::Vec3b(0, 0, 0);
+  cv::Mat seg;
+  const int segments = LabelSegments(filtered, o.segment_merge_levels, &seg);
+  res.times.mean_shift_ms = Ms(t);
+
+  t = Clock::now();
+  std::vector<float> pixel_index(n);
+  std::vector<double> sum(segments + 1, 0.0);
+  std::vector<int> count(segments + 1, 0);
+  const int* sl = seg.ptr<int>(0);
+  for (size_t i = 0; i < n; ++i) {
+    pixel_index[i] = Index(o.index, f.red[i], f.green[i], f.blue[i]);
+    sum[sl[i]] += pixel_index[i];
+    ++count[sl[i]];
+  }
+  res.vegetation = cv::Mat(h, w, CV_8U, cv::Scalar(0));
+  uint8_t* veg = res.vegetation.ptr<uint8_t>(0);
+  for (size_t i = 0; i < n; ++i) {
+    const int s = sl[i];
+    if (s == 0 || count[s] < o.min_segment_px) continue;
+    if (sum[s] / count[s] >= o.segment_threshold && pixel_index[i] >= o.pixel_threshold) veg[i] = 255;
+  }
+  cv::morphologyEx(res.vegetation, res.vegetation, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_ELLIPSE, {3, 3}));
+  res.times.vegetation_ms = Ms(t);
+
+  // 2. Filtered depth (background removed, holes inside the plant filled by normalised
+  // convolution) -> edge map -> GVF on a reduced grid.
+  t = Clock::now();
+  cv::Mat depth(h, w, CV_32F, cv::Scalar(0)), weight(h, w, CV_32F, cv::Scalar(0));
+  float far = 0;
+  for (size_t i = 0; i < n; ++i)
+    if (veg[i] && f.z[i] == f.z[i]) {
+      depth.ptr<float>(0)[i] = f.z[i];
+      weight.ptr<float>(0)[i] = 1;
+      far = std::max(far, f.z[i]);
+    }
+  cv::Mat dsum, wsum;
+  cv::GaussianBlur(depth, dsum, {0, 0}, 2.0);
+  cv::GaussianBlur(weight, wsum, {0, 0}, 2.0);
+  cv::Mat filled(h, w, CV_32F);
+  far += 0.15f;  // the background as a far plane: the plant's silhouette is a full edge
+  for (size_t i = 0; i < n; ++i) {
+    const float ws = wsum.ptr<float>(0)[i];
+    filled.ptr<float>(0)[i] = veg[i] && ws > 1e-3f ? (weight.ptr<float>(0)[i] ? 0.5f * (depth.ptr<float>(0)[i] + dsum.ptr<float>(0)[i] / ws)
+                                                                                 : dsum.ptr<float>(0)[i] / ws)
+                                                     : far;
+  }
+  cv::Mat small;
+  cv::resize(filled, small, {}, o.gvf_scale, o.gvf_scale, cv::INTER_AREA);
+  cv::Mat gx, gy;
+  cv::Sobel(small, gx, CV_32F, 1, 0, 3, 1.0 / 8);
+  cv::Sobel(small, gy, CV_32F, 0, 1, 3, 1.0 / 8);
+  cv::Mat edge(small.size(), CV_32F);
+  const float sat = static_cast<float>(o.edge_saturation_m / o.gvf_scale);
+  for (size_t i = 0; i < edge.total(); ++i) {
+    const float g = std::hypot(gx.ptr<float>(0)[i], gy.ptr<float>(0)[i]);
+    edge.ptr<float>(0)[i] = std::min(g / sat, 1.0f);
+  }
+  cv::Mat u, v;
+  Gvf(edge, o.gvf_mu, o.gvf_iterations, &u, &v);
+  res.times.gvf_ms = Ms(t);
+
+  // 3. Centres of divergence, Eqs. 4-6 on the GVF grid, inside the vegetation.
+  t = Clock::now();
+  cv::Mat veg_small;
+  cv::resize(res.vegetation, veg_small, small.size(), 0, 0, cv::INTER_NEAREST);
+  struct Candidate {
+    float x, y, divergence;
+  };
+  std::vector<Candidate> candidates;
+  for (int y = 0; y + 1 < u.rows; ++y)
+    for (int x = 0; x + 1 < u.cols; ++x) {
+      if (!veg_small.at<uint8_t>(y, x)) continue;
+      const float x0 = u.at<float>(y, x), x1 = u.at<float>(y, x + 1);
+      const float y0 = v.at<float>(y, x), y1 = v.at<float>(y + 1, x);
+      // Eq. 5 as printed compares sign(y(i, j)) with sign(y(i+1, j)); the y neighbour (i, j+1)
+      // is what the first condition uses and what a divergence in y means, so we use it.
+      const bool sx = x0 <= x1 && std::abs(Sign(x0) + Sign(x1)) <= 1;
+      const bool sy = y0 <= y1 && std::abs(Sign(y0) + Sign(y1)) <= 1;
+      if (sx && sy) candidates.push_back({(x + 1.0f) / float(o.gvf_scale), (y + 1.0f) / float(o.gvf_scale), (x1 - x0) + (y1 - y0)});
+    }
+  // The paper: "if the distance of any two points in P_s is larger than the threshold, one of
+  // the two points is removed" - read as *smaller* (thinning; the literal reading would keep at
+  // most one point). Strongest divergence first.
+  std::sort(candidates.begin(), candidates.end(), [](const Candidate& a, const Candidate& b) { return a.divergence > b.divergence; });
+  const float d2 = static_cast<float>(o.cod_min_distance_px * o.cod_min_distance_px);
+  for (const auto& c : candidates) {
+    bool near = false;
+    for (const auto& s : res.seeds)
+      if ((s.x - c.x) * (s.x - c.x) + (s.y - c.y) * (s.y - c.y) < d2) {
+        near = true;
+        break;
+      }
+    if (!near) res.seeds.emplace_back(c.x, c.y);
+  }
+  res.times.cod_ms = Ms(t);
+
+  // 4. One GVF snake per seed: a small circle pushed by the normalised GVF (which points from
+  // the centre of divergence towards the nearest depth edge) with elasticity, kept inside the
+  // vegetation; converged where the flows from both sides of an edge meet.
+  t = Clock::now();
+  std::vector<cv::Mat> masks;
+  std::vector<int> mask_area;
+  std::vector<cv::Rect> boxes;
+  const float scale = static_cast<float>(o.gvf_scale);
+  for (const auto& seed : res.seeds) {
+    const int np = o.snake_points;
+    std::vector<cv::Point2f> p(np), q(np);
+    for (int k = 0; k < np; ++k) {
+      const double a = 2 * M_PI * k / np;
+      p[k] = seed + cv::Point2f(float(o.snake_init_radius_px * std::cos(a)), float(o.snake_init_radius_px * std::sin(a)));
+    }
+    for (int it = 0; it < o.snake_iterations; ++it) {
+      for (int k = 0; k < np; ++k) {
+        const cv::Point2f& a = p[(k + np - 1) % np];
+        const cv::Point2f& b = p[(k + 1) % np];
+        const float gu = Bilinear(u, p[k].x * scale - 0.5f, p[k].y * scale - 0.5f);
+        const float gv = Bilinear(v, p[k].x * scale - 0.5f, p[k].y * scale - 0.5f);
+        const float norm = std::hypot(gu, gv) + 1e-6f;
+        cv::Point2f step(gu / norm, gv / norm);
+        step += float(o.snake_alpha) * (a + b - 2 * p[k]);
+        cv::Point2f next = p[k] + step;
+        next.x = std::clamp(next.x, 0.0f, float(w - 1));
+        next.y = std::clamp(next.y, 0.0f, float(h - 1));
+        if (!veg[static_cast<size_t>(next.y) * w + static_cast<size_t>(next.x)]) next = p[k];
+        q[k] = next;
+      }
+      std::swap(p, q);
+    }
+    std::vector<cv::Point> poly(np);
+    for (int k = 0; k < np; ++k) poly[k] = cv::Point(int(std::lround(p[k].x * 16)), int(std::lround(p[k].y * 16)));
+    cv::Rect box = cv::boundingRect(poly);
+    box = cv::Rect(box.x / 16 - 1, box.y / 16 - 1, box.width / 16 + 3, box.height / 16 + 3) & cv::Rect(0, 0, w, h);
+    cv::Mat mask(h, w, CV_8U, cv::Scalar(0));
+    cv::fillPoly(mask, std::vector<std::vector<cv::Point>>{poly}, cv::Scalar(255), cv::LINE_8, 4);
+    cv::bitwise_and(mask, res.vegetation, mask);
+    const int area = cv::countNonZero(mask(box));
+    if (area < o.min_leaf_px) continue;
+    masks.push_back(mask);
+    mask_area.push_back(area);
+    boxes.push_back(box);
+  }
+  // Merge contours that found the same leaf; then every pixel goes to the smallest contour that
+  // holds it (a contour that leaked over an edge is the larger one).
+  std::vector<int> parent(masks.size());
+  std::iota(parent.begin(), parent.end(), 0);
+  for (size_t a = 0; a < masks.size(); ++a)
+    for (size_t b = a + 1; b < masks.size(); ++b) {
+      const cv::Rect common = boxes[a] & boxes[b];
+      if (common.area() == 0) continue;
+      cv::Mat both;
+      cv::bitwise_and(masks[a](common), masks[b](common), both);
+      const int inter = cv::countNonZero(both);
+      const double iou = double(inter) / (mask_area[a] + mask_area[b] - inter);
+      if (iou >= o.merge_iou) {
+        int ra = int(a), rb = int(b);
+        while (parent[ra] != ra) ra = parent[ra];
+        while (parent[rb] != rb) rb = parent[rb];
+        parent[std::max(ra, rb)] = std::min(ra, rb);
+      }
+    }
+  std::vector<int> order(masks.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::sort(order.begin(), order.end(), [&](int a, int b) { return mask_area[a] > mask_area[b]; });
+  cv::Mat owner(h, w, CV_32S, cv::Scalar(-1));
+  for (int k : order) {  // largest first, so smaller ones overwrite
+    int root = k;
+    while (parent[root] != root) root = parent[root];
+    owner(boxes[k]).setTo(root, masks[k](boxes[k]));
+  }
+  res.times.snakes_ms = Ms(t);
+
+  // 5. Instances and per-leaf measures.
+  t = Clock::now();
+  std::vector<int> roots;
+  for (size_t k = 0; k < masks.size(); ++k)
+    if (parent[k] == int(k)) roots.push_back(int(k));
+  std::vector<int> pixels(masks.size(), 0);
+  const int* own = owner.ptr<int>(0);
+  for (size_t i = 0; i < n; ++i)
+    if (own[i] >= 0) ++pixels[own[i]];
+  std::vector<int> id_of(masks.size(), 0);
+  int next_id = 0;
+  for (int r : roots)
+    if (pixels[r] >= o.min_leaf_px) id_of[r] = ++next_id;
+  res.instances = cv::Mat(h, w, CV_16U, cv::Scalar(0));
+  uint16_t* inst = res.instances.ptr<uint16_t>(0);
+  for (size_t i = 0; i < n; ++i)
+    if (own[i] >= 0) inst[i] = static_cast<uint16_t>(id_of[own[i]]);
+
+  // Intrinsics from the organized cloud itself: x/z is linear in the column, y/z in the row.
+  double sxx = 0, sx = 0, sxy = 0, sy = 0, cnt = 0, tyy = 0, ty = 0, tyz = 0, tz = 0;
+  for (int r = 0; r < h; r += 4)
+    for (int c = 0; c < w; c += 4) {
+      const size_t i = static_cast<size_t>(r) * w + c;
+      if (!(f.z[i] > 0)) continue;
+      const double a = c + 0.5, b = f.x[i] / f.z[i], e = r + 0.5, g = f.y[i] / f.z[i];
+      sxx += a * a, sx += a, sxy += a * b, sy += b, tyy += e * e, ty += e, tyz += e * g, tz += g, cnt += 1;
+    }
+  const double kx = (cnt * sxy - sx * sy) / (cnt * sxx - sx * sx), ky = (cnt * tyz - ty * tz) / (cnt * tyy - ty * ty);
+  const double fx = 1.0 / kx, cx = -(sy - kx * sx) / cnt * fx, fy = 1.0 / ky, cy = -(tz - ky * ty) / cnt * fy;
+  spdlog::debug("{}: intrinsics from the cloud fx {:.2f} fy {:.2f} cx {:.2f} cy {:.2f}", f.id, fx, fy, cx, cy);
+  auto ray = [&](double col, double row) -> Eigen::Vector3d { return Eigen::Vector3d((col - cx) / fx, (row - cy) / fy, 1.0); };
+  const double pitch = o.camera_pitch_deg * M_PI / 180.0;
+  // Camera -> gravity frame (z up): x right, camera y down, camera z forward and pitched down.
+  Eigen::Matrix3d world_from_camera;
+  world_from_camera.col(0) = Eigen::Vector3d(1, 0, 0);
+  world_from_camera.col(2) = Eigen::Vector3d(0, std::cos(pitch), -std::sin(pitch));
+  world_from_camera.col(1) = world_from_camera.col(2).cross(world_from_camera.col(0));
+
+  res.leaves.resize(next_id);
+  std::vector<std::vector<int>> members(next_id + 1);
+  for (size_t i = 0; i < n; ++i)
+    if (inst[i]) members[inst[i]].push_back(static_cast<int>(i));
+  for (int id = 1; id <= next_id; ++id) {
+    LeafMeasure& L = res.leaves[id - 1];
+    L.id = id;
+    const auto& mem = members[id];
+    L.pixels = static_cast<int>(mem.size());
+    int r0 = h, r1 = 0, c0 = w, c1 = 0;
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+    double su = 0, sv = 0;
+    for (int i : mem) {
+      const int r = i / w, c = i % w;
+      r0 = std::min(r0, r), r1 = std::max(r1, r), c0 = std::min(c0, c), c1 = std::max(c1, c);
+      su += c + 0.5, sv += r + 0.5;
+      if (f.z[i] > 0) mean += Eigen::Vector3d(f.x[i], f.y[i], f.z[i]), ++L.points;
+    }
+    L.u_px = su / mem.size();
+    L.v_px = sv / mem.size();
+    if (L.points < 3) continue;
+    mean /= L.points;
+    Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+    for (int i : mem)
+      if (f.z[i] > 0) {
+        const Eigen::Vector3d d = Eigen::Vector3d(f.x[i], f.y[i], f.z[i]) - mean;
+        cov += d * d.transpose();
+      }
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
+    Eigen::Vector3d normal = eig.eigenvectors().col(0);
+    const Eigen::Vector3d nw = world_from_camera * normal;
+    L.angle_deg = std::acos(std::clamp(std::abs(nw.z()), 0.0, 1.0)) * 180.0 / M_PI;
+
+    // Area: depth inside the leaf smoothed by normalised convolution (holes filled from their
+    // neighbours, or from the PCA plane where none is near), then each pixel's square footprint,
+    // its four corners back-projected at the averaged depth of the pixels that share them, is
+    // two triangles of a surface over exactly the leaf's pixels.
+    const cv::Rect box(c0, r0, c1 - c0 + 1, r1 - r0 + 1);
+    const cv::Rect pad = cv::Rect(box.x - 6, box.y - 6, box.width + 12, box.height + 12) & cv::Rect(0, 0, w, h);
+    cv::Mat zb(pad.size(), CV_32F, cv::Scalar(0)), wb(pad.size(), CV_32F, cv::Scalar(0)), in(pad.size(), CV_8U, cv::Scalar(0));
+    for (int i : mem) {
+      const int r = i / w - pad.y, c = i % w - pad.x;
+      in.at<uint8_t>(r, c) = 1;
+      if (f.z[i] > 0) zb.at<float>(r, c) = f.z[i], wb.at<float>(r, c) = 1;
+    }
+    if (o.smooth_sigma_px > 0) {
+      cv::GaussianBlur(zb, zb, {0, 0}, o.smooth_sigma_px);
+      cv::GaussianBlur(wb, wb, {0, 0}, o.smooth_sigma_px);
+    }
+    const double plane_d = normal.dot(mean);
+    cv::Mat zs(pad.size(), CV_32F, cv::Scalar(0));
+    for (int r = 0; r < pad.height; ++r)
+      for (int c = 0; c < pad.width; ++c) {
+        if (!in.at<uint8_t>(r, c)) continue;
+        const float ww = wb.at<float>(r, c);
+        double z = ww > 0.05f ? zb.at<float>(r, c) / ww : 0.0;
+        if (z <= 0) {
+          const Eigen::Vector3d d = ray(c + pad.x + 0.5, r + pad.y + 0.5);
+          z = std::abs(normal.dot(d)) > 1e-3 ? plane_d / normal.dot(d) : mean.z();
+        }
+        zs.at<float>(r, c) = static_cast<float>(z);
+      }
+    auto corner = [&](int r, int c) -> Eigen::Vector3d {  // corner at the top-left of pixel (r, c), pad coordinates
+      double s = 0;
+      int k = 0;
+      for (int dr = -1; dr <= 0; ++dr)
+        for (int dc = -1; dc <= 0; ++dc) {
+          const int rr = r + dr, cc = c + dc;
+          if (rr >= 0 && cc >= 0 && rr < pad.height && cc < pad.width && in.at<uint8_t>(rr, cc)) s += zs.at<float>(rr, cc), ++k;
+        }
+      return ray(c + pad.x, r + pad.y) * (s / k);
+    };
+    double area = 0;
+    for (int r = 0; r < pad.height; ++r)
+      for (int c = 0; c < pad.width; ++c) {
+        if (!in.at<uint8_t>(r, c)) continue;
+        const Eigen::Vector3d a = corner(r, c), b = corner(r, c + 1), cc = corner(r + 1, c + 1), d = corner(r + 1, c);
+        area += 0.5 * ((b - a).cross(cc - a).norm() + (cc - a).cross(d - a).norm());
+      }
+    L.area_cm2 = area * 1e4;
+    spdlog::debug("leaf {}: {} px, {} points, area {} m2, mean z {}", id, L.pixels, L.points, area, mean.z());
+  }
+  // Occlusion guess and contours.
+  std::vector<int> nearer(next_id + 1, 0);
+  for (int r = 1; r + 1 < h; ++r)
+    for (int c = 1; c + 1 < w; ++c) {
+      const size_t i = static_cast<size_t>(r) * w + c;
+      if (!inst[i] || !(f.z[i] > 0)) continue;
+      for (size_t j : {i + 1, i + w, i - 1, i - w})
+        if (inst[j] && inst[j] != inst[i] && f.z[j] > 0 && f.z[j] < f.z[i] - 0.004f) {
+          ++nearer[inst[i]];
+          break;
+        }
+    }
+  for (auto& L : res.leaves) {
+    L.occluded = nearer[L.id] >= 4;
+    cv::Mat m = res.instances == L.id;
+    std::vector<std::vector<cv::Point>> contours;
+    cv::findContours(m, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
+    size_t best = 0;
+    for (size_t k = 0; k < contours.size(); ++k)
+      if (contours[k].size() > contours[best].size()) best = k;
+    if (!contours.empty()) L.contour = contours[best];
+  }
+  res.times.measure_ms = Ms(t);
+  return res;
+}
+
+}  // namespace phenopod
