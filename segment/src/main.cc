@@ -6,6 +6,7 @@
 #include "phenopod/core/stage.h"
 #include "phenopod/segment/crop.h"
 #include "phenopod/segment/evaluate.h"
+#include "phenopod/segment/leaves.h"
 #include "phenopod/segment/segment.h"
 #include "phenopod/segment/train.h"
 
@@ -15,6 +16,9 @@ int main(int argc, char** argv) {
   if (argc > 1 && (std::string(argv[1]) == "crop" || std::string(argv[1]) == "crop-evaluate" ||
                    std::string(argv[1]) == "crop-bench"))
     return crop::RunCropCommand(argc, argv);
+  // `segment leaves|leaves-evaluate ...`: individual leaves in RGB-D frames (issue #9).
+  if (argc > 1 && std::string(argv[1]) == "leaves") return LeavesMain(argc - 1, argv + 1);
+  if (argc > 1 && std::string(argv[1]) == "leaves-evaluate") return LeavesEvaluateMain(argc - 1, argv + 1);
   return RunTool("segment", [&](CLI::App& app) {
     app.description("WORK/reconstruct/cloud.ply -> stem/leaf labels in WORK/segment/ (FORMATS.md).");
     CommonOptions common;
