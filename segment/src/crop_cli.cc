@@ -1,5 +1,7 @@
 // The command lines of `segment crop`, `segment crop-evaluate` and `segment crop-bench`.
 #include <chrono>
+#include <cmath>
+#include <ctime>
 #include <cstdio>
 #include <opencv2/core.hpp>
 
@@ -23,9 +25,11 @@ int Bench(const fs::path& work, const std::string& crop_arg, int repeat, const C
   std::vector<Eigen::Matrix4d> poses;
   double read_ms = 0;
   for (size_t c = 0; c < scan.captures.size(); ++c) {
-    const auto t0 = std::chrono::steady_clock::now();
+    timespec a, b;
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &a);
     frames.push_back(ReadFrame(work / "reconstruct" / "frames" / (scan.captures[c].id + ".pcd"), o));
-    read_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &b);
+    read_ms += (b.tv_sec - a.tv_sec) * 1e3 + (b.tv_nsec - a.tv_nsec) * 1e-6;
     poses.push_back(CapturePose(scan, c));
   }
   StepTimes sum[2];
@@ -61,7 +65,7 @@ int Bench(const fs::path& work, const std::string& crop_arg, int repeat, const C
     }
   }
   const double n = static_cast<double>(frames.size()) * repeat;
-  std::printf("crop-bench %s: %zu frames x %d, one thread; ms per frame (mean)\n", CropName(crop), frames.size(), repeat);
+  std::printf("crop-bench %s: %zu frames x %d, one thread; thread CPU ms per frame (mean)\n", CropName(crop), frames.size(), repeat);
   std::printf("  %-34s %10s %10s\n", "step", "ours", "pcl-kdtree");
   auto row = [&](const char* name, double StepTimes::*f) { std::printf("  %-34s %10.3f %10.3f\n", name, sum[0].*f / n, sum[1].*f / n); };
   row("neighbours, N_C, curvature", &StepTimes::neighbours);

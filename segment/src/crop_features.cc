@@ -59,6 +59,8 @@ void BroccoliOptions::Declare(OptionSet& s) {
   s.Add(p + "dilation_iterations", &dilation_iterations, "step 5: 3x3 dilation rounds", InRange(0, 100));
   s.Add(p + "dam_mm", &dam_mm, "step 6: flood climbs at most this per pixel step, mm", AtLeast(0.0));
   s.Add(p + "min_plant_points", &min_plant_points, "step 6: 3-D regions below this are removed", AtLeast(1));
+  s.Add(p + "min_plant_area_cm2", &min_plant_area_cm2, "crop components with a smaller top-view area (not cut by the image edge) are weeds, cm2 (0: the paper)", AtLeast(0.0));
+  s.Add(p + "flood_into_core", &flood_into_core, "step 6: the flood may cover S14 too (the paper; false: S14 stays dry)");
 }
 
 void CropOptions::Declare(OptionSet& s) {
@@ -72,6 +74,7 @@ void CropOptions::Declare(OptionSet& s) {
   s.Add("crop.curvature_min_neighbours", &curvature_min_neighbours, "delta needs this many neighbours", AtLeast(2));
   s.Add("crop.min_region_points", &min_region_points, "3-D regions below this are sparse noise", AtLeast(1));
   s.Add("crop.weed_min_height_m", &weed_min_height_m, "non-crop points higher than this above ground are weed, m", AtLeast(0.0));
+  s.Add("crop.min_crop_height_m", &min_crop_height_m, "points lower than this above ground are never crop (0: the paper's rule set), m", AtLeast(0.0));
   s.Add("crop.min_detection_px", &min_detection_px, "crop components below this many pixels are not detections", AtLeast(1.0));
   s.Add("crop.broccoli_merge_m", &broccoli_merge_m, "broccoli detections closer than this are one plant, m", GreaterThan(0.0));
   s.Add("crop.greenbean_merge_m", &greenbean_merge_m, "green-bean detections closer than this are one canopy cluster, m", GreaterThan(0.0));

@@ -1,11 +1,14 @@
 // The paper's crop-specific segmentation steps (section 5.1) and the per-frame pipeline.
 #include <Eigen/Geometry>
 #include <chrono>
+#include <ctime>
 #include <cmath>
 #include <algorithm>
 #include <deque>
 #include <limits>
 #include <opencv2/imgproc.hpp>
+
+#include <spdlog/spdlog.h>
 
 #include "phenopod/segment/crop.h"
 
@@ -13,6 +16,8 @@ namespace phenopod::crop {
 namespace {
 
 using Mask = std::vector<uint8_t>;
+
+size_t Count(const Mask& m) { return static_cast<size_t>(std::count(m.begin(), m.end(), 1)); }
 
 bool Passes(const Thresholds& t, const Features& f, size_t i) {
   if (!(f.gz[i] <= t.max_gz) || !(f.gi[i] <= t.max_gi) || f.nc[i] < t.min_nc || !(f.api[i] >= t.min_api)) return false;
@@ -112,7 +117,7 @@ Mask SegmentGreenBean(const Frame& fr, const Features& f, const GreenBeanOptions
   const float dz = static_cast<float>(o.boundary_max_dz_mm / 1000.0);
   Grow3d(f, o.boundary_iterations, &s1, [&](int32_t p, int32_t q) {
     const size_t pi = static_cast<size_t>(p), qi = static_cast<size_t>(q);
-    return std::abs(fr.z[qi] - fr.z[pi]) <= dz && f.gz[qi] <= o.boundary_max_gz && f.gi[qi] <= o.boundary_max_gi;
+    return fr.valid[qi] && std::abs(fr.z[qi] - fr.z[pi]) <= dz && f.gz[qi] <= o.boundary_max_gz && f.gi[qi] <= o.boundary_max_gi;
   });
   return s1;
 }
@@ -121,6 +126,7 @@ Mask SegmentBroccoli(const Frame& fr, const Features& f, const std::vector<float
   const int w = fr.width, h = fr.height;
   // Step 1: S1 and S2 (Eqs. 7-8).
   Mask s1 = Threshold(fr, f, o.s1), s2 = Threshold(fr, f, o.s2);
+  spdlog::debug("broccoli S1 {} S2 {}", Count(s1), Count(s2));
   // Step 2: opening with a square element, then 2-D regions under min_region_px removed: S12.
   {
     cv::Mat m = AsMat(fr, s1);
@@ -130,6 +136,7 @@ Mask SegmentBroccoli(const Frame& fr, const Features& f, const std::vector<float
   // Step 3: grow in 3-D into S2 until nothing is added; 3-D regions under 30 points removed: S13.
   Grow3d(f, -1, &s1, [&](int32_t, int32_t q) { return s2[static_cast<size_t>(q)] != 0; });
   FilterRegions3d(f, o.min_region_points, &s1);
+  spdlog::debug("broccoli S13 {}", Count(s1));
   // Step 4: any valid point within 10 mm of the foreground, twice: S14.
   Grow3d(f, o.expand_iterations, &s1, [&](int32_t, int32_t q) { return fr.valid[static_cast<size_t>(q)] != 0; });
   const Mask s14 = s1;
@@ -178,7 +185,7 @@ Mask SegmentBroccoli(const Frame& fr, const Features& f, const std::vector<float
     for (int k = 0; k < 4; ++k) {
       if (nu[k] < 0 || nv[k] < 0 || nu[k] >= w || nv[k] >= h) continue;
       const size_t q = static_cast<size_t>(nv[k]) * w + nu[k];
-      if (wet[q]) continue;
+      if (wet[q] || (!o.flood_into_core && s14[q])) continue;
       const float lp = level[static_cast<size_t>(p)];
       if (fr.valid[q]) {
         if (!(height_mm[q] <= lp + dam)) continue;
@@ -192,14 +199,24 @@ Mask SegmentBroccoli(const Frame& fr, const Features& f, const std::vector<float
   }
   Mask out(s15.size(), 0);
   for (size_t i = 0; i < out.size(); ++i) out[i] = s15[i] && !wet[i] && fr.valid[i];
+  spdlog::debug("broccoli S14 {} S15 {} dry {}", Count(s14), Count(s15), Count(out));
   FilterRegions3d(f, o.min_plant_points, &out);
+  spdlog::debug("broccoli final {}", Count(out));
   return out;
 }
 
 FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_camera, const CropOptions& o,
                          bool pcl_baseline) {
-  using Clock = std::chrono::steady_clock;
-  auto ms = [](Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double, std::milli>(b - a).count(); };
+  // Per-step times in thread CPU time: the figure a loaded, shared machine does not inflate by
+  // time slicing (the bench runs one thread).
+  struct Clock {
+    static double now() {
+      timespec t;
+      clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+      return t.tv_sec * 1e3 + t.tv_nsec * 1e-6;
+    }
+  };
+  auto ms = [](double a, double b) { return b - a; };
   FrameResult r;
   Features f;
   const auto t0 = Clock::now();
@@ -222,12 +239,42 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
     r.height_m[i] = z;
     height_mm[i] = z * 1000.0f;
   }
-  const std::vector<uint8_t> mask = crop == Crop::kBroccoli ? SegmentBroccoli(fr, f, height_mm, o.broccoli)
-                                                            : SegmentGreenBean(fr, f, o.greenbean);
+  // Ours, not the paper's: a crop pixel stands above the soil. Points lower than
+  // min_crop_height_m take no part in S1/S2 or any growing step (0 = the paper).
+  Frame candidates = fr;
+  if (o.min_crop_height_m > 0)
+    for (size_t i = 0; i < n; ++i)
+      if (candidates.valid[i] && r.height_m[i] < o.min_crop_height_m) candidates.valid[i] = 0;
+  const std::vector<uint8_t> mask = crop == Crop::kBroccoli ? SegmentBroccoli(candidates, f, height_mm, o.broccoli)
+                                                            : SegmentGreenBean(candidates, f, o.greenbean);
+  std::vector<uint8_t> crop_mask = mask;
+  if (crop == Crop::kBroccoli && o.broccoli.min_plant_area_cm2 > 0) {
+    // Ours, not the paper's: a broccoli plant is big; a crop component whose top-view area is
+    // under min_plant_area_cm2 and that the left/right image edge does not cut is a weed.
+    cv::Mat lab, stats, centroids;
+    const int count = cv::connectedComponentsWithStats(cv::Mat(fr.height, fr.width, CV_8U, crop_mask.data()), lab, stats, centroids, 8, CV_32S);
+    std::vector<double> area(static_cast<size_t>(count), 0.0);
+    const double f_px = f.focal_px > 0 ? f.focal_px : 223.0;
+    const Eigen::Vector3f up(m(2, 0), m(2, 1), m(2, 2));
+    const int32_t* l = lab.ptr<int32_t>(0);
+    for (size_t i = 0; i < n; ++i) {
+      if (!l[i]) continue;
+      const Eigen::Vector3f p(fr.x[i], fr.y[i], fr.z[i]);
+      const double denom = std::max(std::abs(static_cast<double>(p.dot(up))), 0.2 * p.norm());
+      area[static_cast<size_t>(l[i])] += (p.z() / f_px) * (p.z() / f_px) * p.z() / denom;
+    }
+    for (size_t i = 0; i < n; ++i) {
+      const int c = l[i];
+      if (!c) continue;
+      const int left = stats.at<int>(c, cv::CC_STAT_LEFT), width = stats.at<int>(c, cv::CC_STAT_WIDTH);
+      const bool cut = left == 0 || left + width >= fr.width;
+      if (!cut && area[static_cast<size_t>(c)] * 1e4 < o.broccoli.min_plant_area_cm2) crop_mask[i] = 0;
+    }
+  }
   r.labels.assign(n, 0);
   for (size_t i = 0; i < n; ++i) {
     if (!fr.valid[i]) continue;
-    r.labels[i] = mask[i] ? 6 : (r.height_m[i] > o.weed_min_height_m ? 5 : 3);
+    r.labels[i] = crop_mask[i] ? 6 : (r.height_m[i] > o.weed_min_height_m ? 5 : 3);
   }
   const auto t5 = Clock::now();
   r.focal_px = f.focal_px;

@@ -81,9 +81,11 @@ void WritePng(const fs::path& path, const cv::Mat& image) {
 // Near-infrared (850 nm) reflectance of what a ray hit: leaves reflect strongly, crops a little
 // more than weeds (waxy, healthy, large), soil weakly; a texture and a per-instance factor vary it.
 double Reflectance(Label label, int32_t code, TofCrop crop, const Eigen::Vector3d& p, uint32_t seed) {
-  double base = 0.26;
-  if (label == Label::kCrop) base = crop == TofCrop::kBroccoli ? 0.58 : 0.54;
-  else if (label == Label::kWeed) base = code == 1 ? 0.36 : code == 2 ? 0.44 : code == 3 ? 0.40 : 0.42;
+  // Green leaves all reflect strongly in the NIR; weeds only a little less than the crops, so
+  // amplitude alone does not separate them (the paper's Otsu failure).
+  double base = 0.25;
+  if (label == Label::kCrop) base = crop == TofCrop::kBroccoli ? 0.58 : 0.55;
+  else if (label == Label::kWeed) base = code == 1 ? 0.44 : code == 2 ? 0.52 : code == 3 ? 0.48 : 0.50;
   const uint32_t h = static_cast<uint32_t>(code) * 2654435761u + seed;
   const double instance = 0.92 + 0.16 * ((h >> 8) % 1000) / 1000.0;
   const double tex = ValueNoise3(static_cast<float>(p.x() * 60), static_cast<float>(p.y() * 60), static_cast<float>(p.z() * 60), seed + 3);

@@ -66,6 +66,12 @@ struct BroccoliOptions {
   int dilation_iterations = 5;            // step 5
   double dam_mm = 15;                     // step 6: water climbs at most this per pixel step
   int min_plant_points = 100;             // step 6
+  // The paper lets the flood cover any pixel, S14's too; on our frames water then climbs the
+  // leaves (flying pixels at leaf edges make ramps under 15 mm a step) and drowns most plants.
+  // false (ours): S14, the 3-D-grown core, is dry land, and the flood removes only what the
+  // API-limited dilation spilled onto lower ground.
+  bool flood_into_core = false;
+  double min_plant_area_cm2 = 60;         // ours: smaller uncut crop components are weeds (0: off)
   void Declare(OptionSet& s);
 };
 
@@ -82,6 +88,7 @@ struct CropOptions {
   int curvature_min_neighbours = 4;       // delta is defined from this many neighbours
   int min_region_points = 4;              // further noise filter: 3-D regions below this
   double weed_min_height_m = 0.03;        // non-crop points this high above ground are weed
+  double min_crop_height_m = 0.04;        // ours: lower points are never crop (0: the paper)
   double min_detection_px = 30;           // crop components below this are not detections
   double broccoli_merge_m = 0.2;          // detections of one plant across frames, broccoli
   double greenbean_merge_m = 0.04;        // ... green bean (canopy clusters of a continuous row)

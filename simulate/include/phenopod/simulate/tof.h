@@ -45,11 +45,11 @@ struct TofSimOptions {
   double speed_mps = 0.2;             // pushcart speed along the row
   double frame_interval_s = 0.5;      // time between frames (0.1 m at 0.2 m/s: heavy overlap)
   int subpixels = 3;                  // rays per pixel along each axis (flying pixels)
-  double amplitude_gain = 72000;      // amplitude of reflectance 1, normal incidence, 1 m
+  double amplitude_gain = 56000;      // amplitude of reflectance 1, normal incidence, 1 m
   double illumination_falloff = 3;    // LED field falls off as cos(off-axis angle)^this
   double depth_sigma_m = 0.004;       // range noise at the reference amplitude (datasheet 4 mm)
   double sigma_reference = 0.45;      // reference amplitude as a fraction of full scale
-  double sigma_exponent = 0.8;        // noise grows as (reference / amplitude)^this
+  double sigma_exponent = 1.3;        // noise grows as (reference / amplitude)^this
   double max_sigma_m = 0.04;          // cap for very dark pixels
   double sun_fraction = 0.12;         // image area under direct sun (beside the umbrella)
   double sun_noise_factor = 1.8;      // range noise multiplier under sun
