@@ -82,3 +82,6 @@ phenopod_add_test(crop_tests
     unit/crop_features_test.cc
     unit/crop_pass_test.cc
   DEPENDS phenopod_segment phenopod_simulate)
+add_test(NAME crop_pass_end_to_end
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/crop_pass.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
+set_tests_properties(crop_pass_end_to_end PROPERTIES TIMEOUT 300)

@@ -230,9 +230,7 @@ void RunCropStage(const CropRequest& q) {
     Item it{scan.captures[c].id, rdir / "frames" / (scan.captures[c].id + ".pcd"), c};
     std::error_code ec;
     if (!fs::exists(it.pcd, ec)) {
-      const std::string why = it.pcd.string() + ": missing (the ingest wrote no such frame)";
-      if (!o.skip_bad_frames) throw InputError(it.pcd, "missing (the ingest wrote no such frame)");
-      skipped.emplace_back(it.id, why);
+      skipped.emplace_back(it.id, it.pcd.string() + ": missing (the ingest wrote no such frame)");
       continue;
     }
     items.push_back(it);
@@ -249,6 +247,9 @@ void RunCropStage(const CropRequest& q) {
   spec.force = q.force;
   StageRun run(spec);
   if (!run.Prepare()) return;
+  // Strict mode fails only now, once Prepare has removed the old marker: nothing looks complete.
+  if (!o.skip_bad_frames && !skipped.empty())
+    throw InputError(rdir / "frames" / (skipped.front().first + ".pcd"), "missing (the ingest wrote no such frame)");
 
   struct Result {
     bool ok = false;
