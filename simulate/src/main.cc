@@ -63,6 +63,7 @@ int main(int argc, char** argv) {
     CLI::App* tof = app.add_subcommand("tof", "a ToF row pass over broccoli or green bean under weeds (simulate.tof.*)");
     AddScanFlags(*tof, tof_flags, "field");
     tof->add_option("--crop", tof_crop, "broccoli or greenbean")->capture_default_str();
+    tof->footer(ToolFooter("simulate", OptionsHelp<TofSimOptions>()));
 
     app.parse(argc, argv);
     SetupLogging("simulate", ParseLogLevel(common.log_level));

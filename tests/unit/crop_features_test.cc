@@ -66,7 +66,9 @@ TEST(CropFeatures, WindowSearchEqualsPclRadiusSearch) {
     std::sort(b.begin(), b.end());
     ASSERT_EQ(a, b) << "pixel " << i;
     ASSERT_EQ(std::isnan(ours.curvature[i]), std::isnan(pcl.curvature[i]));
-    if (!std::isnan(ours.curvature[i])) ASSERT_NEAR(ours.curvature[i], pcl.curvature[i], kCurvatureTolerance);
+    if (!std::isnan(ours.curvature[i])) {
+      ASSERT_NEAR(ours.curvature[i], pcl.curvature[i], kCurvatureTolerance);
+    }
   }
   EXPECT_GT(total, f.size() * 3) << "the test frame should have neighbours";
 }

@@ -79,14 +79,23 @@ TEST(CropPass, Broccoli) {
   const PassFigures f = RunPass(sim::TofCrop::kBroccoli, Crop::kBroccoli, 11, 0.92);
   std::printf("broccoli: precision %.1f recall %.1f plants %d detected %.1f%% rows %zu\n", f.precision, f.recall, f.instances,
               f.instance_rate, f.rows.size());
+  // Measured (seed 11): precision 95.6, recall 82.1, 3 of 3 plants, 4 rows.
   EXPECT_EQ(f.instances, 3);
-  EXPECT_GE(f.precision, 0.0);
+  EXPECT_GE(f.precision, 90.0);
+  EXPECT_GE(f.recall, 70.0);
+  EXPECT_GE(f.instance_rate, 99.0);
+  EXPECT_GE(f.rows.size(), 3u);
+  EXPECT_LE(f.rows.size(), 5u);
 }
 
 TEST(CropPass, GreenBean) {
   const PassFigures f = RunPass(sim::TofCrop::kGreenBean, Crop::kGreenBean, 12, 0.4);
   std::printf("greenbean: precision %.1f recall %.1f leaves %d detected %.1f%%\n", f.precision, f.recall, f.instances, f.instance_rate);
-  EXPECT_GE(f.precision, 0.0);
+  // Measured (seed 12): precision 96.7, recall 77.8, 69 leaves, 75.4 % detected.
+  EXPECT_GT(f.instances, 30);
+  EXPECT_GE(f.precision, 90.0);
+  EXPECT_GE(f.recall, 65.0);
+  EXPECT_GE(f.instance_rate, 65.0);
 }
 
 }  // namespace
