@@ -37,7 +37,10 @@ void LeavesOptions::Declare(OptionSet& s) {
   s.Add("leaves.snake.points", &snake_points, "contour points of each active contour", InRange(8, 512));
   s.Add("leaves.snake.iterations", &snake_iterations, "active contour iterations", InRange(1, 1000));
   s.Add("leaves.snake.alpha", &snake_alpha, "active contour elasticity", InRange(0.0, 0.5));
+  s.Add("leaves.snake.gvf_gain", &snake_gvf_gain, "GVF magnitude that moves a contour point one pixel per step is 1/gain", GreaterThan(0.0));
+  s.Add("leaves.snake.balloon", &snake_balloon, "outward pressure, px per step (below the GVF at an edge)", InRange(0.0, 1.0));
   s.Add("leaves.snake.init_radius_px", &snake_init_radius_px, "radius of the initial circle, px", GreaterThan(0.0));
+  s.Add("leaves.cod.reseed_uncovered", &reseed_uncovered, "seed vegetation regions no contour reached (beyond the paper)");
   s.Add("leaves.merge_iou", &merge_iou, "contours overlapping at this IoU are one leaf", InRange(0.05, 1.0));
   s.Add("leaves.min_leaf_px", &min_leaf_px, "smaller leaves are dropped, px", AtLeast(1));
   s.Add("leaves.area.smooth_sigma_px", &smooth_sigma_px, "depth smoothing inside a leaf before triangulation, px", InRange(0.0, 10.0));
@@ -229,9 +232,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   far += 0.15f;  // the background as a far plane: the plant's silhouette is a full edge
   for (size_t i = 0; i < n; ++i) {
     const float ws = wsum.ptr<float>(0)[i];
-    filled.ptr<float>(0)[i] = veg[i] && ws > 1e-3f ? (weight.ptr<float>(0)[i] ? 0.5f * (depth.ptr<float>(0)[i] + dsum.ptr<float>(0)[i] / ws)
-                                                                                 : dsum.ptr<float>(0)[i] / ws)
-                                                     : far;
+    filled.ptr<float>(0)[i] = veg[i] && ws > 1e-3f ? dsum.ptr<float>(0)[i] / ws : far;
   }
   cv::Mat small;
   cv::resize(filled, small, {}, o.gvf_scale, o.gvf_scale, cv::INTER_AREA);
@@ -291,7 +292,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   std::vector<int> mask_area;
   std::vector<cv::Rect> boxes;
   const float scale = static_cast<float>(o.gvf_scale);
-  for (const auto& seed : res.seeds) {
+  auto run_snake = [&](const cv::Point2f& seed) {
     const int np = o.snake_points;
     std::vector<cv::Point2f> p(np), q(np);
     for (int k = 0; k < np; ++k) {
@@ -304,8 +305,14 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
         const cv::Point2f& b = p[(k + 1) % np];
         const float gu = Bilinear(u, p[k].x * scale - 0.5f, p[k].y * scale - 0.5f);
         const float gv = Bilinear(v, p[k].x * scale - 0.5f, p[k].y * scale - 0.5f);
-        const float norm = std::hypot(gu, gv) + 1e-6f;
-        cv::Point2f step(gu / norm, gv / norm);
+        // GVF (clipped to one pixel a step) plus a small balloon along the outward normal: the
+        // diffused GVF is weak inside a leaf, where depth noise would otherwise stall the contour,
+        // and at an edge the GVF from beyond it points back and outweighs the balloon.
+        const float mag = std::hypot(gu, gv) * float(o.snake_gvf_gain);
+        cv::Point2f step = mag > 1e-6f ? cv::Point2f(gu, gv) * (std::min(mag, 1.0f) / std::hypot(gu, gv)) : cv::Point2f(0, 0);
+        cv::Point2f tangent = b - a;
+        const float tl = std::hypot(tangent.x, tangent.y) + 1e-6f;
+        step += float(o.snake_balloon) * cv::Point2f(tangent.y / tl, -tangent.x / tl);
         step += float(o.snake_alpha) * (a + b - 2 * p[k]);
         cv::Point2f next = p[k] + step;
         next.x = std::clamp(next.x, 0.0f, float(w - 1));
@@ -323,10 +330,32 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     cv::fillPoly(mask, std::vector<std::vector<cv::Point>>{poly}, cv::Scalar(255), cv::LINE_8, 4);
     cv::bitwise_and(mask, res.vegetation, mask);
     const int area = cv::countNonZero(mask(box));
-    if (area < o.min_leaf_px) continue;
+    if (area < o.min_leaf_px) return;
     masks.push_back(mask);
     mask_area.push_back(area);
     boxes.push_back(box);
+  };
+  for (const auto& seed : res.seeds) run_snake(seed);
+  // Beyond the paper: a vegetation region that no contour reached (its leaf had no centre of
+  // divergence, e.g. a small or noisy one) gets a seed at its distance-transform maximum.
+  if (o.reseed_uncovered) {
+    cv::Mat uncovered = res.vegetation.clone();
+    for (const auto& m : masks) uncovered.setTo(0, m);
+    cv::Mat comp, stats, centroids, dist;
+    const int ncomp = cv::connectedComponentsWithStats(uncovered, comp, stats, centroids, 8, CV_32S);
+    cv::distanceTransform(uncovered, dist, cv::DIST_L2, 3);
+    std::vector<float> best(ncomp, 0.0f);
+    std::vector<cv::Point2f> where(ncomp);
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x) {
+        const int k = comp.at<int>(y, x);
+        if (k > 0 && dist.at<float>(y, x) > best[k]) best[k] = dist.at<float>(y, x), where[k] = cv::Point2f(x + 0.5f, y + 0.5f);
+      }
+    for (int k = 1; k < ncomp; ++k)
+      if (stats.at<int>(k, cv::CC_STAT_AREA) >= o.min_leaf_px && best[k] >= 2.0f) {
+        res.seeds.push_back(where[k]);
+        run_snake(where[k]);
+      }
   }
   // Merge contours that found the same leaf; then every pixel goes to the smallest contour that
   // holds it (a contour that leaked over an edge is the larger one).
@@ -476,7 +505,6 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
         area += 0.5 * ((b - a).cross(cc - a).norm() + (cc - a).cross(d - a).norm());
       }
     L.area_cm2 = area * 1e4;
-    spdlog::debug("leaf {}: {} px, {} points, area {} m2, mean z {}", id, L.pixels, L.points, area, mean.z());
   }
   // Occlusion guess and contours.
   std::vector<int> nearer(next_id + 1, 0);

@@ -32,7 +32,7 @@ struct LeavesOptions {
   int pyramid_levels = 1;          // cv::pyrMeanShiftFiltering maxLevel (0 = full resolution only)
   int segment_merge_levels = 1;    // neighbours whose filtered grey differs by <= this join a segment
   VegetationIndex index = VegetationIndex::kExG;
-  double segment_threshold = 0.35; // segment is vegetation when its mean index >= this
+  double segment_threshold = 0.25; // segment is vegetation when its mean index >= this
   double pixel_threshold = 0.15;   // and a pixel in it when its own index >= this
   int min_segment_px = 40;         // smaller segments are dropped
   double edge_saturation_m = 0.006;  // depth step per pixel that counts as a full edge
@@ -40,10 +40,13 @@ struct LeavesOptions {
   int gvf_iterations = 60;
   double gvf_scale = 0.5;          // GVF grid relative to the image (speed)
   double cod_min_distance_px = 9;  // centres of divergence closer than this are thinned
+  bool reseed_uncovered = true;    // beyond the paper: seed vegetation no contour reached
   int snake_points = 32;
   int snake_iterations = 70;
   double snake_alpha = 0.15;       // elasticity
   double snake_init_radius_px = 2.5;
+  double snake_gvf_gain = 4.0;     // GVF magnitude 1/gain moves a point one pixel per step
+  double snake_balloon = 0.35;     // outward pressure, px per step
   double merge_iou = 0.5;          // contours of one leaf converging on each other are merged
   int min_leaf_px = 60;            // smaller leaves are dropped (the paper ignored small leaves)
   double smooth_sigma_px = 2.0;    // depth smoothing inside a leaf before triangulation
