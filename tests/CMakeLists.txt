@@ -74,3 +74,10 @@ set_tests_properties(workflow_slurm PROPERTIES LABELS slurm TIMEOUT 600 SKIP_RET
 add_test(NAME workflow_report
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/workflow/report.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
 set_tests_properties(workflow_report PROPERTIES LABELS workflow TIMEOUT 180 SKIP_RETURN_CODE 77)
+
+# Individual leaves from RGB-D frames (issue #9): known-answer measures and a simulated frame.
+phenopod_add_test(leaves_tests
+  SOURCES unit/leaves_segment_test.cc
+  DEPENDS phenopod_segment phenopod_simulate)
+add_test(NAME leaves_cli_bad_input
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/leaves_bad_input.sh ${CMAKE_BINARY_DIR}/bin)
