@@ -28,6 +28,7 @@ void LeavesOptions::Declare(OptionSet& s) {
               "colour index of the vegetation test (chromatic ExG, ExG-ExR, NGRDI)");
   s.Add("leaves.vegetation.segment_threshold", &segment_threshold, "a segment is vegetation when its mean index is >= this", InRange(-2.0, 3.0));
   s.Add("leaves.vegetation.pixel_threshold", &pixel_threshold, "a vegetation segment's pixel is kept when its index is >= this", InRange(-2.0, 3.0));
+  s.Add("leaves.vegetation.hole_growth_px", &hole_growth_px, "vegetation grows this far into green pixels without depth", InRange(0, 20));
   s.Add("leaves.vegetation.min_segment_px", &min_segment_px, "smaller mean-shift segments are background", AtLeast(1));
   s.Add("leaves.gvf.edge_saturation_m", &edge_saturation_m, "depth step per pixel that is a full edge in the GVF edge map, m", GreaterThan(0.0));
   s.Add("leaves.gvf.mu", &gvf_mu, "Xu & Prince GVF regularisation mu (stable for <= 0.25)", InRange(0.01, 0.25));
@@ -212,6 +213,19 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     if (sum[s] / count[s] >= o.segment_threshold && pixel_index[i] >= o.pixel_threshold) veg[i] = 255;
   }
   cv::morphologyEx(res.vegetation, res.vegetation, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_ELLIPSE, {3, 3}));
+  // Beyond the paper: the Kinect loses silhouette edges and steep parts of leaves, so pixels
+  // without depth that have vegetation colour and touch the vegetation join it (geodesic growth,
+  // a few steps); otherwise every leaf shrinks by its missing rim.
+  {
+    cv::Mat grown;
+    const cv::Mat k3 = cv::getStructuringElement(cv::MORPH_RECT, {3, 3});
+    for (int step = 0; step < o.hole_growth_px; ++step) {
+      cv::dilate(res.vegetation, grown, k3);
+      const uint8_t* gr = grown.ptr<uint8_t>(0);
+      for (size_t i = 0; i < n; ++i)
+        if (gr[i] && !veg[i] && !(f.z[i] > 0) && pixel_index[i] >= o.pixel_threshold) veg[i] = 255;
+    }
+  }
   res.times.vegetation_ms = Ms(t);
 
   // 2. Filtered depth (background removed, holes inside the plant filled by normalised

@@ -212,6 +212,7 @@ int LeavesMain(int argc, char** argv) {
         const LeafResult r = SegmentLeaves(frame, options);
         WritePng(run.Output(source.id + ".instances.png"), r.instances);
         WritePng(run.Output(source.id + ".overlay.png"), Overlay(frame, r));
+        WritePng(run.Output(source.id + ".vegetation.png"), r.vegetation);
         for (const auto& L : r.leaves)
           csv << scan_id << ',' << source.id << ',' << L.id << ',' << (L.points >= 3 ? Fmt(L.area_cm2, 2) : "") << ','
               << (L.points >= 3 ? Fmt(L.angle_deg, 1) : "") << ',' << Fmt(L.u_px, 1) << ',' << Fmt(L.v_px, 1) << ',' << L.points << ','

@@ -34,6 +34,7 @@ struct LeavesOptions {
   VegetationIndex index = VegetationIndex::kExG;
   double segment_threshold = 0.25; // segment is vegetation when its mean index >= this
   double pixel_threshold = 0.15;   // and a pixel in it when its own index >= this
+  int hole_growth_px = 4;          // vegetation grows into green pixels without depth (beyond the paper)
   int min_segment_px = 40;         // smaller segments are dropped
   double edge_saturation_m = 0.006;  // depth step per pixel that counts as a full edge
   double gvf_mu = 0.2;             // Xu & Prince regularisation
