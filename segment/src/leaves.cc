@@ -22,6 +22,7 @@ void LeavesOptions::Declare(OptionSet& s) {
   s.Add("leaves.mean_shift.spatial_radius", &spatial_radius, "mean shift spatial radius s_p, px (paper: 12)", InRange(1, 64));
   s.Add("leaves.mean_shift.range_radius", &range_radius, "mean shift range radius s_r, 8-bit grey levels (paper: 6)", InRange(1, 128));
   s.Add("leaves.mean_shift.pyramid_levels", &pyramid_levels, "pyrMeanShiftFiltering maxLevel (0 = full resolution)", InRange(0, 4));
+  s.Add("leaves.mean_shift.scale", &mean_shift_scale, "grid of the mean shift filter relative to the image (1 = the paper's full resolution)", InRange(0.2, 1.0));
   s.Add("leaves.mean_shift.merge_levels", &segment_merge_levels, "filtered grey difference that still joins a segment", InRange(0, 32));
   s.AddChoice("leaves.vegetation.index", &index,
               {{"exg", VegetationIndex::kExG}, {"exgr", VegetationIndex::kExGR}, {"ngrdi", VegetationIndex::kNGRDI}},
@@ -188,7 +189,18 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   auto t = Clock::now();
   const cv::Mat grey = GreyDepth(f, o);
   cv::Mat filtered;
-  cv::pyrMeanShiftFiltering(grey, filtered, o.spatial_radius, OpenCvRange(o), o.pyramid_levels);
+  if (o.mean_shift_scale < 1.0) {
+    // Speed: the filter on a reduced grid with s_p scaled alike, its modes carried back to
+    // full resolution (nearest). The paper ran it at full resolution (2289.7 ms a frame);
+    // scripts/bench-leaves measures both, and the rates are compared in docs/leaves.md.
+    cv::Mat small_grey, small_filtered;
+    cv::resize(grey, small_grey, {}, o.mean_shift_scale, o.mean_shift_scale, cv::INTER_NEAREST);
+    cv::pyrMeanShiftFiltering(small_grey, small_filtered, std::max(1.0, o.spatial_radius * o.mean_shift_scale), OpenCvRange(o),
+                              o.pyramid_levels);
+    cv::resize(small_filtered, filtered, grey.size(), 0, 0, cv::INTER_NEAREST);
+  } else {
+    cv::pyrMeanShiftFiltering(grey, filtered, o.spatial_radius, OpenCvRange(o), o.pyramid_levels);
+  }
   for (size_t i = 0; i < n; ++i)  // pixels without depth stay background
     if (grey.ptr<cv::Vec3b>(0)[i][0] == 0) filtered.ptr<cv::Vec3b>(0)[i] = cv::Vec3b(0, 0, 0);
   cv::Mat seg;

@@ -30,6 +30,7 @@ struct LeavesOptions {
   int spatial_radius = 12;         // mean shift s_p, pixels (paper: 12)
   int range_radius = 6;            // mean shift s_r, grey levels of the 8-bit depth (paper: 6)
   int pyramid_levels = 1;          // cv::pyrMeanShiftFiltering maxLevel (0 = full resolution only)
+  double mean_shift_scale = 1.0;   // mean shift grid relative to the image (1 = paper); < 1 is faster but loses leaves
   int segment_merge_levels = 1;    // neighbours whose filtered grey differs by <= this join a segment
   VegetationIndex index = VegetationIndex::kExG;
   double segment_threshold = 0.25; // segment is vegetation when its mean index >= this
