@@ -501,6 +501,9 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
       cv::GaussianBlur(wb, wb, {0, 0}, o.smooth_sigma_px);
     }
     const double plane_d = normal.dot(mean);
+    float zmin = 1e9f, zmax = 0;
+    for (int i : mem)
+      if (f.z[i] > 0) zmin = std::min(zmin, f.z[i]), zmax = std::max(zmax, f.z[i]);
     cv::Mat zs(pad.size(), CV_32F, cv::Scalar(0));
     for (int r = 0; r < pad.height; ++r)
       for (int c = 0; c < pad.width; ++c) {
@@ -510,6 +513,9 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
         if (z <= 0) {
           const Eigen::Vector3d d = ray(c + pad.x + 0.5, r + pad.y + 0.5);
           z = std::abs(normal.dot(d)) > 1e-3 ? plane_d / normal.dot(d) : mean.z();
+          // A ray nearly parallel to a steep leaf's plane meets it far away: keep the fill
+          // within the depths the leaf was seen at.
+          z = std::clamp(z, double(zmin), double(zmax));
         }
         zs.at<float>(r, c) = static_cast<float>(z);
       }
