@@ -22,12 +22,14 @@ void LeavesOptions::Declare(OptionSet& s) {
   s.Add("leaves.mean_shift.spatial_radius", &spatial_radius, "mean shift spatial radius s_p, px (paper: 12)", InRange(1, 64));
   s.Add("leaves.mean_shift.range_radius", &range_radius, "mean shift range radius s_r, 8-bit grey levels (paper: 6)", InRange(1, 128));
   s.Add("leaves.mean_shift.pyramid_levels", &pyramid_levels, "pyrMeanShiftFiltering maxLevel (0 = full resolution)", InRange(0, 4));
+  s.Add("leaves.mean_shift.scale", &mean_shift_scale, "grid of the mean shift filter relative to the image (1 = the paper's full resolution)", InRange(0.2, 1.0));
   s.Add("leaves.mean_shift.merge_levels", &segment_merge_levels, "filtered grey difference that still joins a segment", InRange(0, 32));
   s.AddChoice("leaves.vegetation.index", &index,
               {{"exg", VegetationIndex::kExG}, {"exgr", VegetationIndex::kExGR}, {"ngrdi", VegetationIndex::kNGRDI}},
               "colour index of the vegetation test (chromatic ExG, ExG-ExR, NGRDI)");
   s.Add("leaves.vegetation.segment_threshold", &segment_threshold, "a segment is vegetation when its mean index is >= this", InRange(-2.0, 3.0));
   s.Add("leaves.vegetation.pixel_threshold", &pixel_threshold, "a vegetation segment's pixel is kept when its index is >= this", InRange(-2.0, 3.0));
+  s.Add("leaves.vegetation.hole_growth_px", &hole_growth_px, "vegetation grows this far into green pixels without depth", InRange(0, 20));
   s.Add("leaves.vegetation.min_segment_px", &min_segment_px, "smaller mean-shift segments are background", AtLeast(1));
   s.Add("leaves.gvf.edge_saturation_m", &edge_saturation_m, "depth step per pixel that is a full edge in the GVF edge map, m", GreaterThan(0.0));
   s.Add("leaves.gvf.mu", &gvf_mu, "Xu & Prince GVF regularisation mu (stable for <= 0.25)", InRange(0.01, 0.25));
@@ -37,7 +39,10 @@ void LeavesOptions::Declare(OptionSet& s) {
   s.Add("leaves.snake.points", &snake_points, "contour points of each active contour", InRange(8, 512));
   s.Add("leaves.snake.iterations", &snake_iterations, "active contour iterations", InRange(1, 1000));
   s.Add("leaves.snake.alpha", &snake_alpha, "active contour elasticity", InRange(0.0, 0.5));
+  s.Add("leaves.snake.gvf_gain", &snake_gvf_gain, "GVF magnitude that moves a contour point one pixel per step is 1/gain", GreaterThan(0.0));
+  s.Add("leaves.snake.balloon", &snake_balloon, "outward pressure, px per step (below the GVF at an edge)", InRange(0.0, 1.0));
   s.Add("leaves.snake.init_radius_px", &snake_init_radius_px, "radius of the initial circle, px", GreaterThan(0.0));
+  s.Add("leaves.cod.reseed_uncovered", &reseed_uncovered, "seed vegetation regions no contour reached (beyond the paper)");
   s.Add("leaves.merge_iou", &merge_iou, "contours overlapping at this IoU are one leaf", InRange(0.05, 1.0));
   s.Add("leaves.min_leaf_px", &min_leaf_px, "smaller leaves are dropped, px", AtLeast(1));
   s.Add("leaves.area.smooth_sigma_px", &smooth_sigma_px, "depth smoothing inside a leaf before triangulation, px", InRange(0.0, 10.0));
@@ -184,7 +189,18 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   auto t = Clock::now();
   const cv::Mat grey = GreyDepth(f, o);
   cv::Mat filtered;
-  cv::pyrMeanShiftFiltering(grey, filtered, o.spatial_radius, OpenCvRange(o), o.pyramid_levels);
+  if (o.mean_shift_scale < 1.0) {
+    // Speed: the filter on a reduced grid with s_p scaled alike, its modes carried back to
+    // full resolution (nearest). The paper ran it at full resolution (2289.7 ms a frame);
+    // scripts/bench-leaves measures both, and the rates are compared in docs/leaves.md.
+    cv::Mat small_grey, small_filtered;
+    cv::resize(grey, small_grey, {}, o.mean_shift_scale, o.mean_shift_scale, cv::INTER_NEAREST);
+    cv::pyrMeanShiftFiltering(small_grey, small_filtered, std::max(1.0, o.spatial_radius * o.mean_shift_scale), OpenCvRange(o),
+                              o.pyramid_levels);
+    cv::resize(small_filtered, filtered, grey.size(), 0, 0, cv::INTER_NEAREST);
+  } else {
+    cv::pyrMeanShiftFiltering(grey, filtered, o.spatial_radius, OpenCvRange(o), o.pyramid_levels);
+  }
   for (size_t i = 0; i < n; ++i)  // pixels without depth stay background
     if (grey.ptr<cv::Vec3b>(0)[i][0] == 0) filtered.ptr<cv::Vec3b>(0)[i] = cv::Vec3b(0, 0, 0);
   cv::Mat seg;
@@ -209,6 +225,19 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     if (sum[s] / count[s] >= o.segment_threshold && pixel_index[i] >= o.pixel_threshold) veg[i] = 255;
   }
   cv::morphologyEx(res.vegetation, res.vegetation, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_ELLIPSE, {3, 3}));
+  // Beyond the paper: the Kinect loses silhouette edges and steep parts of leaves, so pixels
+  // without depth that have vegetation colour and touch the vegetation join it (geodesic growth,
+  // a few steps); otherwise every leaf shrinks by its missing rim.
+  {
+    cv::Mat grown;
+    const cv::Mat k3 = cv::getStructuringElement(cv::MORPH_RECT, {3, 3});
+    for (int step = 0; step < o.hole_growth_px; ++step) {
+      cv::dilate(res.vegetation, grown, k3);
+      const uint8_t* gr = grown.ptr<uint8_t>(0);
+      for (size_t i = 0; i < n; ++i)
+        if (gr[i] && !veg[i] && !(f.z[i] > 0) && pixel_index[i] >= o.pixel_threshold) veg[i] = 255;
+    }
+  }
   res.times.vegetation_ms = Ms(t);
 
   // 2. Filtered depth (background removed, holes inside the plant filled by normalised
@@ -229,9 +258,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   far += 0.15f;  // the background as a far plane: the plant's silhouette is a full edge
   for (size_t i = 0; i < n; ++i) {
     const float ws = wsum.ptr<float>(0)[i];
-    filled.ptr<float>(0)[i] = veg[i] && ws > 1e-3f ? (weight.ptr<float>(0)[i] ? 0.5f * (depth.ptr<float>(0)[i] + dsum.ptr<float>(0)[i] / ws)
-                                                                                 : dsum.ptr<float>(0)[i] / ws)
-                                                     : far;
+    filled.ptr<float>(0)[i] = veg[i] && ws > 1e-3f ? dsum.ptr<float>(0)[i] / ws : far;
   }
   cv::Mat small;
   cv::resize(filled, small, {}, o.gvf_scale, o.gvf_scale, cv::INTER_AREA);
@@ -291,7 +318,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   std::vector<int> mask_area;
   std::vector<cv::Rect> boxes;
   const float scale = static_cast<float>(o.gvf_scale);
-  for (const auto& seed : res.seeds) {
+  auto run_snake = [&](const cv::Point2f& seed) {
     const int np = o.snake_points;
     std::vector<cv::Point2f> p(np), q(np);
     for (int k = 0; k < np; ++k) {
@@ -304,8 +331,14 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
         const cv::Point2f& b = p[(k + 1) % np];
         const float gu = Bilinear(u, p[k].x * scale - 0.5f, p[k].y * scale - 0.5f);
         const float gv = Bilinear(v, p[k].x * scale - 0.5f, p[k].y * scale - 0.5f);
-        const float norm = std::hypot(gu, gv) + 1e-6f;
-        cv::Point2f step(gu / norm, gv / norm);
+        // GVF (clipped to one pixel a step) plus a small balloon along the outward normal: the
+        // diffused GVF is weak inside a leaf, where depth noise would otherwise stall the contour,
+        // and at an edge the GVF from beyond it points back and outweighs the balloon.
+        const float mag = std::hypot(gu, gv) * float(o.snake_gvf_gain);
+        cv::Point2f step = mag > 1e-6f ? cv::Point2f(gu, gv) * (std::min(mag, 1.0f) / std::hypot(gu, gv)) : cv::Point2f(0, 0);
+        cv::Point2f tangent = b - a;
+        const float tl = std::hypot(tangent.x, tangent.y) + 1e-6f;
+        step += float(o.snake_balloon) * cv::Point2f(tangent.y / tl, -tangent.x / tl);
         step += float(o.snake_alpha) * (a + b - 2 * p[k]);
         cv::Point2f next = p[k] + step;
         next.x = std::clamp(next.x, 0.0f, float(w - 1));
@@ -323,10 +356,32 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     cv::fillPoly(mask, std::vector<std::vector<cv::Point>>{poly}, cv::Scalar(255), cv::LINE_8, 4);
     cv::bitwise_and(mask, res.vegetation, mask);
     const int area = cv::countNonZero(mask(box));
-    if (area < o.min_leaf_px) continue;
+    if (area < o.min_leaf_px) return;
     masks.push_back(mask);
     mask_area.push_back(area);
     boxes.push_back(box);
+  };
+  for (const auto& seed : res.seeds) run_snake(seed);
+  // Beyond the paper: a vegetation region that no contour reached (its leaf had no centre of
+  // divergence, e.g. a small or noisy one) gets a seed at its distance-transform maximum.
+  if (o.reseed_uncovered) {
+    cv::Mat uncovered = res.vegetation.clone();
+    for (const auto& m : masks) uncovered.setTo(0, m);
+    cv::Mat comp, stats, centroids, dist;
+    const int ncomp = cv::connectedComponentsWithStats(uncovered, comp, stats, centroids, 8, CV_32S);
+    cv::distanceTransform(uncovered, dist, cv::DIST_L2, 3);
+    std::vector<float> best(ncomp, 0.0f);
+    std::vector<cv::Point2f> where(ncomp);
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x) {
+        const int k = comp.at<int>(y, x);
+        if (k > 0 && dist.at<float>(y, x) > best[k]) best[k] = dist.at<float>(y, x), where[k] = cv::Point2f(x + 0.5f, y + 0.5f);
+      }
+    for (int k = 1; k < ncomp; ++k)
+      if (stats.at<int>(k, cv::CC_STAT_AREA) >= o.min_leaf_px && best[k] >= 2.0f) {
+        res.seeds.push_back(where[k]);
+        run_snake(where[k]);
+      }
   }
   // Merge contours that found the same leaf; then every pixel goes to the smallest contour that
   // holds it (a contour that leaked over an edge is the larger one).
@@ -446,6 +501,9 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
       cv::GaussianBlur(wb, wb, {0, 0}, o.smooth_sigma_px);
     }
     const double plane_d = normal.dot(mean);
+    float zmin = 1e9f, zmax = 0;
+    for (int i : mem)
+      if (f.z[i] > 0) zmin = std::min(zmin, f.z[i]), zmax = std::max(zmax, f.z[i]);
     cv::Mat zs(pad.size(), CV_32F, cv::Scalar(0));
     for (int r = 0; r < pad.height; ++r)
       for (int c = 0; c < pad.width; ++c) {
@@ -455,6 +513,9 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
         if (z <= 0) {
           const Eigen::Vector3d d = ray(c + pad.x + 0.5, r + pad.y + 0.5);
           z = std::abs(normal.dot(d)) > 1e-3 ? plane_d / normal.dot(d) : mean.z();
+          // A ray nearly parallel to a steep leaf's plane meets it far away: keep the fill
+          // within the depths the leaf was seen at.
+          z = std::clamp(z, double(zmin), double(zmax));
         }
         zs.at<float>(r, c) = static_cast<float>(z);
       }
@@ -476,7 +537,6 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
         area += 0.5 * ((b - a).cross(cc - a).norm() + (cc - a).cross(d - a).norm());
       }
     L.area_cm2 = area * 1e4;
-    spdlog::debug("leaf {}: {} px, {} points, area {} m2, mean z {}", id, L.pixels, L.points, area, mean.z());
   }
   // Occlusion guess and contours.
   std::vector<int> nearer(next_id + 1, 0);
