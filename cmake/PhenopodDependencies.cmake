@@ -26,7 +26,7 @@ phenopod_require_package(spdlog libspdlog-dev)
 phenopod_require_package(GTest libgtest-dev)
 phenopod_require_package(OpenSSL libssl-dev)
 phenopod_require_package(Ceres libceres-dev)
-phenopod_require_package(OpenCV libopencv-dev 4 COMPONENTS core imgproc imgcodecs video calib3d)
+phenopod_require_package(OpenCV libopencv-dev 4 COMPONENTS core imgproc imgcodecs video videoio calib3d)
 
 # VTK (pulled in by PCL on Debian) needs MPI::MPI_C; find it first or generation fails.
 phenopod_require_package(MPI "libopenmpi-dev (pulled in by libpcl-dev)" COMPONENTS C)

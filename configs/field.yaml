@@ -9,6 +9,14 @@ segment:
 phenotype:
   nodes:
     radius_expansion: 0.25
+  # `phenotype stem-width` (docs/stem-width.md): the paper's per-crop tuning for sorghum.
+  stem_width:
+    camera: side
+    window: {x: 0, width: 192}
+    dilate: {width: 25, height: 3}
+    erode: {size: 15}
+    components: {min_area_px: 3000, min_eccentricity: 0.8, max_tilt_deg: 40}
+    lines: 8
 simulate:
   # Field sorghum at mid-season; `simulate --preset field` starts from this section.
   plant:

@@ -16,6 +16,7 @@ phenopod_add_library(phenopod_simulate
     src/scene.cc
     src/sensors.cc
     src/scan_writer.cc
+    src/stem_video.cc
   DEPENDS phenopod_core ${OpenCV_LIBS} OpenMP::OpenMP_CXX)
 target_include_directories(phenopod_simulate SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_include_directories(phenopod_simulate PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)

@@ -74,3 +74,15 @@ set_tests_properties(workflow_slurm PROPERTIES LABELS slurm TIMEOUT 600 SKIP_RET
 add_test(NAME workflow_report
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/workflow/report.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
 set_tests_properties(workflow_report PROPERTIES LABELS workflow TIMEOUT 180 SKIP_RETURN_CODE 77)
+
+# Stem width from video (issue #10): the method's pieces, then a short simulated pass end to end
+# with bounded figures, and bad input.
+phenopod_add_test(stem_width_tests
+  SOURCES unit/stem_width_method_test.cc
+  DEPENDS phenopod_phenotype)
+add_test(NAME stem_width_pass
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/stem_width_pass.sh ${CMAKE_BINARY_DIR}/bin)
+set_tests_properties(stem_width_pass PROPERTIES TIMEOUT 300)
+add_test(NAME stem_width_bad_input
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/stem_width_bad_input.sh ${CMAKE_BINARY_DIR}/bin)
+set_tests_properties(stem_width_bad_input PROPERTIES TIMEOUT 300)

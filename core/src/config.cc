@@ -22,6 +22,11 @@ const std::vector<std::string>& KnownConfigSections() {
   return kSections;
 }
 
+const std::vector<std::string>& KnownConfigSubsections() {
+  static const std::vector<std::string> kSubsections = {"phenotype.stem_width"};
+  return kSubsections;
+}
+
 size_t EditDistance(const std::string& a, const std::string& b) {
   std::vector<size_t> row(b.size() + 1);
   for (size_t j = 0; j <= b.size(); ++j) row[j] = j;
@@ -211,6 +216,13 @@ void OptionSet::ApplyYaml(const YAML::Node& section_node, const std::string& fil
   Flatten(section_node, "", &leaves);
   for (const auto& [key, node] : leaves) {
     const OptionEntry* e = Find(key);
+    // A subsection another option set owns (phenotype.stem_width inside phenotype) is its business.
+    const std::string full = section_ + "." + key;
+    const auto& subsections = KnownConfigSubsections();
+    if (e == nullptr && std::any_of(subsections.begin(), subsections.end(), [&](const std::string& sub) {
+          return sub != section_ && full.rfind(sub + ".", 0) == 0;
+        }))
+      continue;
     if (e == nullptr) {
       const std::string hint = Suggest(key);
       throw UsageError(file + ": unknown config key '" + section_ + "." + key + "'" +
@@ -279,7 +291,18 @@ void ApplyConfigRoot(OptionSet& set, const YAML::Node& root, const std::string& 
       throw UsageError(name + ": unknown config section '" + section + "'" + (hint.empty() ? "" : "; " + hint));
     }
   }
-  set.ApplyYaml(root[set.section()], name);
+  // A dotted section ("phenotype.stem_width") is a subsection: walk down to it. reset(), not
+  // operator=, which in yaml-cpp would assign into the tree.
+  YAML::Node node;
+  node.reset(root);
+  std::stringstream parts(set.section());
+  for (std::string part; std::getline(parts, part, '.');) {
+    if (!node.IsMap()) return;
+    const YAML::Node child = static_cast<const YAML::Node&>(node)[part];
+    if (!child) return;
+    node.reset(child);
+  }
+  set.ApplyYaml(node, name);
 }
 
 YAML::Node ParseYaml(const std::string& text, const std::string& name) {

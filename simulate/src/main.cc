@@ -5,6 +5,7 @@
 #include "phenopod/core/logging.h"
 #include "phenopod/simulate/options.h"
 #include "phenopod/simulate/scan_writer.h"
+#include "phenopod/simulate/stem_video.h"
 
 namespace {
 
@@ -57,6 +58,20 @@ int main(int argc, char** argv) {
     campaign->add_option("--plants", plants, "plants per plot")->check(CLI::PositiveNumber)->capture_default_str();
     campaign->add_option("--heights", campaign_heights, "arm heights of each pod scan")->capture_default_str();
 
+    StemVideoParams video;
+    uint64_t video_seed = 1;
+    std::string video_out, video_plot = "SIM", video_date = "2026-07-15";
+    CLI::App* stem_video = app.add_subcommand("stem-video", "a row robot's side-camera video, encoder and LIDAR pass along one plot");
+    stem_video->add_option("--out", video_out, "output scan folder")->required();
+    stem_video->add_option("--seed", video_seed, "scene seed; the same seed gives the same bytes")->capture_default_str();
+    stem_video->add_option("--plot", video_plot, "plot id written into scan.json")->capture_default_str();
+    stem_video->add_option("--date", video_date, "acquisition date written into scan.json")->capture_default_str();
+    stem_video->add_option("--length-m", video.plot_length_m, "plot length (the paper's plots are 3 m)")->capture_default_str();
+    stem_video->add_option("--width-mean-mm", video.width_mean_m, "plot mean stem width")->transform([](std::string s) { return std::to_string(std::stod(s) / 1000); });
+    stem_video->add_option("--encoder-slip", video.encoder_slip_bias, "mean wheel slip (fraction)")->capture_default_str();
+    stem_video->add_option("--encoder-noise", video.encoder_noise, "encoder noise per reading (fraction)")->capture_default_str();
+    stem_video->add_option("--front-leaves-per-m", video.front_leaves_per_m, "leaves crossing in front of the row")->capture_default_str();
+
     app.parse(argc, argv);
     SetupLogging("simulate", ParseLogLevel(common.log_level));
 
@@ -66,7 +81,12 @@ int main(int argc, char** argv) {
       f.identity.scan_id = f.identity.plot + "-" + kind + "-s" + std::to_string(f.seed);
       return f.identity;
     };
-    if (pod->parsed()) {
+    if (stem_video->parsed()) {
+      const std::string id = video_plot + "-stem_video-s" + std::to_string(video_seed);
+      const auto s = WriteStemVideoScan(video, video_seed, id, video_plot, video_date, video_out, common.force);
+      std::printf("%s: %d frames, %d stems (%d visible), plot mean width %.2f mm, rendered in %.1f s\n",
+                  s.folder.string().c_str(), s.frames, s.stems, s.visible_stems, s.plot_mean_width_mm, s.render_seconds);
+    } else if (pod->parsed()) {
       Print(WritePodScan(options_for(pod_flags), pod_flags.seed, heights, identity_for(pod_flags, "pod"),
                          pod_flags.out, common.force));
     } else if (turntable->parsed()) {

@@ -135,7 +135,7 @@ cp other/sv/scan.json other/sv/gt/scan.json    # under gt/: must be ignored (els
 run f.out camp other --out R3 --dry-run
 check "dry run exits 0" '[ "$(cat f.out.rc)" = 0 ]'
 check "lists the jobs with reasons" '[ "$(grep -c "would run reconstruct .*Missing output files" f.out)" = 3 ]'
-check "stem_video reported as skipped" 'grep -q "skipped video-1" f.out'
+check "stem_video gets its stem_width job" 'grep -q "would run stem_width  video-1" f.out'
 check "nothing ran" '[ ! -e R3/scans ]'
 ma=$(mtime $RA)
 run f2.out camp --out R --config c2.yaml --dry-run

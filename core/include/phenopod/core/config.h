@@ -158,6 +158,9 @@ Json OptionsJson(const Options& options) {
 
 // The top-level sections a phenopod config may have. Anything else is an unknown key.
 const std::vector<std::string>& KnownConfigSections();
+// Dotted subsections ("phenotype.stem_width") read by their own option set; the enclosing
+// section's set skips their keys.
+const std::vector<std::string>& KnownConfigSubsections();
 
 // Loads options for `Options::kSection`: defaults, then the YAML file (if any), then each
 // --set override, then Options::Check().

@@ -1,0 +1,87 @@
+#pragma once
+// Stem width from a row robot's side camera (issue #10, paper 001): `phenotype stem-width
+// --scan SCAN --out WORK` for `stem_video` scans, writing WORK/phenotype/stem_width/frames.csv,
+// stems.csv and plot_stem_width.csv (FORMATS.md), and `phenotype stem-width-evaluate`.
+// docs/stem-width.md describes the method, its options and the departures from the paper.
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "phenopod/core/config.h"
+#include "phenopod/core/json_io.h"
+
+namespace phenopod {
+
+struct StemWidthOptions {
+  static constexpr const char* kSection = "phenotype.stem_width";
+
+  std::string camera = "side";      // the rig camera that filmed the row
+  // The fixed window at the frame's left (paper 3.1). Height 0 = to the bottom of the frame.
+  int window_x = 0, window_y = 0, window_width = 192, window_height = 0;
+  // Foreground (paper 3.1): Canny, dilate, erode, invert; tuned per crop.
+  double canny_low = 40, canny_high = 120;
+  int dilate_width = 25, dilate_height = 3;  // the paper's 25x3 rectangle (width x height)
+  int erode_size = 15;                        // the paper's 15x15
+  int min_area_px = 3000;                     // component size
+  double min_eccentricity = 0.8;
+  double max_tilt_deg = 40;                   // orientation from vertical
+  int lines = 8;                              // N horizontal lines
+  int min_lines = 2;                          // a detection needs this many lines across it
+  // Corrections the paper does not make (docs/stem-width.md says why and how much).
+  bool correct_morphology = true;   // add back the (dilate_width - erode_size) px the morphology eats
+  bool correct_view_angle = true;   // silhouettes off the optical axis look 1/cos wider
+  bool correct_surface_depth = true;  // LIDAR hits the stem surface, not its axis
+  // Farnebäck flow, computed on the window scaled by flow_scale.
+  double flow_scale = 0.5;
+  double flow_pyr_scale = 0.5;
+  int flow_levels = 2, flow_winsize = 9, flow_iterations = 2, flow_poly_n = 5;
+  double flow_poly_sigma = 1.1;
+  bool flow_full_frame = false;      // flow on the whole frame (the benchmark's baseline), not the window
+  double min_flow_px = 0.5;          // px/frame; slower is no usable motion
+  // LIDAR row-line fit (paper 3.2.2).
+  double lidar_min_range_m = 0.25;   // nearer returns are leaves
+  double lidar_min_lateral_m = 0.1, lidar_max_lateral_m = 0.6;  // the camera-side row's band
+  double lidar_half_length_m = 1.5;  // along the row, ahead and behind
+  int lidar_min_points = 15;
+  double lidar_huber_m = 0.02;       // Huber scale of the robust fit
+  // Sensor coverage: a frame further than this from a reading has no sensor data.
+  double encoder_max_gap_s = 0.45;
+  double lidar_max_gap_s = 0.08;
+  // Depth from flow and from LIDAR must agree within this fraction, else the detection is a stem
+  // of another row (or a flow failure).
+  double max_depth_disagreement = 0.5;
+  // Tracking.
+  double track_gate_px = 14;
+  int track_max_missed = 6;
+  int min_track_frames = 3;
+  double trim_fraction = 0.2;       // each end, for a stem's robust mean over its frames
+  double histogram_bin_mm = 2;
+
+  void Declare(OptionSet& s);
+  void Check() const { CheckDeclared(*this); }
+};
+
+struct StemWidthRequest {
+  std::filesystem::path scan;
+  std::filesystem::path work;
+  StemWidthOptions options;
+  std::vector<std::string> command_line;
+  bool force = false;
+};
+
+// Runs the stage; the marker is WORK/phenotype/stem_width/stem_width.json.
+void RunStemWidth(const StemWidthRequest& request);
+
+struct StemWidthEvaluation {
+  Json figures;
+};
+// Compares WORK/phenotype/stem_width/ with <scan>/gt/ (stems.csv, stem_width.json, distance.csv).
+StemWidthEvaluation EvaluateStemWidth(const std::filesystem::path& gt_dir, const std::filesystem::path& work);
+
+// `phenotype stem-width` and `phenotype stem-width-evaluate`: the main() of each, so
+// phenotype/src/main.cc only dispatches.
+int StemWidthMain(int argc, char** argv);
+int StemWidthEvaluateMain(int argc, char** argv);
+
+}  // namespace phenopod

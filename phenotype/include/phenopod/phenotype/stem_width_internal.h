@@ -1,0 +1,68 @@
+#pragma once
+// The pieces of the stem-width method, exposed for unit tests and the benchmark.
+
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "phenopod/phenotype/stem_width.h"
+
+namespace phenopod::stemwidth {
+
+// A numeric CSV with exactly `columns` as its header; the first column is a time that never goes
+// back. InputError names the file and line otherwise.
+std::vector<std::vector<double>> ReadNumericCsv(const std::filesystem::path& file,
+                                                const std::vector<std::string>& columns);
+
+// Encoder speed, linearly interpolated between readings; nothing when the nearest reading is
+// further than max_gap (so the timestamps do not cover that moment).
+class EncoderSpeed {
+ public:
+  explicit EncoderSpeed(const std::filesystem::path& file);
+  std::optional<double> At(double t, double max_gap) const;
+
+ private:
+  std::vector<double> t_, v_;
+};
+
+// Lateral LIDAR-to-row distance of the camera-side row, fitted per scan.
+std::optional<double> FitRowDistance(const std::vector<double>& angle, const std::vector<double>& range,
+                                     const StemWidthOptions& o, int* used = nullptr);
+
+class LidarDistances {
+ public:
+  LidarDistances(const std::filesystem::path& file, const StemWidthOptions& o);
+  // The lateral distance of the nearest usable scan within max_gap.
+  std::optional<double> LateralAt(double t, double max_gap) const;
+  int scans() const { return static_cast<int>(t_.size()); }
+  int empty_scans() const { return empty_scans_; }
+
+ private:
+  std::vector<double> t_, lateral_;
+  int empty_scans_ = 0;
+};
+
+// One stem candidate in the window.
+struct Detection {
+  cv::Rect box;             // in window coordinates
+  cv::Mat hull;             // 8-bit convex-hull mask over box
+  std::vector<double> wp;   // pixel width on each of the N lines (NaN where a line misses it)
+  double wp_mean = 0;
+  double u = 0, v = 0;      // centroid, window coordinates
+  double eccentricity = 0, tilt_deg = 0;
+};
+
+// Foreground extraction (paper 3.1) on the grey window: Canny, dilate, erode, invert,
+// components by size, eccentricity and tilt, convex hull, widths on N lines.
+std::vector<Detection> DetectStems(const cv::Mat& window_gray, const StemWidthOptions& o, cv::Mat* hull_mask);
+
+// The median x flow over a detection's hull (flow computed at `scale`), in window px per frame.
+double MedianFlowX(const cv::Mat& flow, const Detection& d, double scale);
+
+// Mean after trimming `trim` of the values from each end; NaNs ignored.
+double TrimmedMean(std::vector<double> v, double trim);
+
+}  // namespace phenopod::stemwidth

@@ -1,0 +1,674 @@
+#include "phenopod/phenotype/stem_width.h"
+
+#include <algorithm>
+#include <chrono>
+#include <ctime>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <map>
+#include <numeric>
+#include <opencv2/core/utility.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/video/tracking.hpp>
+#include <opencv2/videoio.hpp>
+#include <sstream>
+
+#include "phenopod/core/atomic_file.h"
+#include "phenopod/core/cli.h"
+#include "phenopod/core/error.h"
+#include "phenopod/core/logging.h"
+#include "phenopod/core/scan.h"
+#include "phenopod/core/stage.h"
+#include "phenopod/phenotype/stem_width_internal.h"
+
+namespace phenopod {
+namespace fs = std::filesystem;
+
+void StemWidthOptions::Declare(OptionSet& s) {
+  s.Add("camera", &camera, "rig camera that filmed the row", NonEmpty());
+  s.Add("window.x", &window_x, "left edge of the fixed window, px", AtLeast(0));
+  s.Add("window.y", &window_y, "top edge of the fixed window, px", AtLeast(0));
+  s.Add("window.width", &window_width, "window width, px", AtLeast(16));
+  s.Add("window.height", &window_height, "window height, px; 0 = to the bottom of the frame", AtLeast(0));
+  s.Add("canny.low", &canny_low, "Canny lower hysteresis threshold", GreaterThan(0.0));
+  s.Add("canny.high", &canny_high, "Canny upper hysteresis threshold", GreaterThan(0.0));
+  s.AddOrdered("canny.low", &canny_low, "canny.high", &canny_high);
+  s.Add("dilate.width", &dilate_width, "dilation rectangle width, px (paper: 25)", AtLeast(1));
+  s.Add("dilate.height", &dilate_height, "dilation rectangle height, px (paper: 3)", AtLeast(1));
+  s.Add("erode.size", &erode_size, "erosion square side, px (paper: 15)", AtLeast(1));
+  s.Add("components.min_area_px", &min_area_px, "smallest component kept as a stem", AtLeast(1));
+  s.Add("components.min_eccentricity", &min_eccentricity, "least eccentricity of a stem component", InRange(0.0, 1.0));
+  s.Add("components.max_tilt_deg", &max_tilt_deg, "largest tilt of a stem component from vertical", InRange(0.0, 90.0));
+  s.Add("lines", &lines, "horizontal lines the pixel width is read on (paper: N = 8)", AtLeast(1));
+  s.Add("min_lines", &min_lines, "lines a detection must cross", AtLeast(1));
+  s.Add("correct.morphology", &correct_morphology, "add back the width the dilate/erode pair removes");
+  s.Add("correct.view_angle", &correct_view_angle, "scale widths by cos of the view angle off the optical axis");
+  s.Add("correct.surface_depth", &correct_surface_depth, "LIDAR and flow see the stem surface: add the half width to the depth");
+  s.Add("flow.scale", &flow_scale, "the window is resized by this before Farneback flow", InRange(0.1, 1.0));
+  s.Add("flow.pyr_scale", &flow_pyr_scale, "Farneback pyramid scale", InRange(0.1, 0.9));
+  s.Add("flow.levels", &flow_levels, "Farneback pyramid levels", AtLeast(1));
+  s.Add("flow.winsize", &flow_winsize, "Farneback averaging window", AtLeast(3));
+  s.Add("flow.iterations", &flow_iterations, "Farneback iterations per level", AtLeast(1));
+  s.Add("flow.poly_n", &flow_poly_n, "Farneback polynomial neighbourhood (5 or 7)", InRange(5, 7));
+  s.Add("flow.poly_sigma", &flow_poly_sigma, "Farneback polynomial Gaussian sigma", GreaterThan(0.0));
+  s.Add("flow.full_frame", &flow_full_frame, "compute flow on the whole frame instead of the window (slow; a baseline)");
+  s.Add("flow.min_px", &min_flow_px, "least usable flow, px per frame", GreaterThan(0.0));
+  s.Add("lidar.min_range_m", &lidar_min_range_m, "nearer LIDAR returns are leaves and are dropped", AtLeast(0.0));
+  s.Add("lidar.min_lateral_m", &lidar_min_lateral_m, "camera-side row band, nearest lateral distance", AtLeast(0.0));
+  s.Add("lidar.max_lateral_m", &lidar_max_lateral_m, "camera-side row band, farthest lateral distance", GreaterThan(0.0));
+  s.AddOrdered("lidar.min_lateral_m", &lidar_min_lateral_m, "lidar.max_lateral_m", &lidar_max_lateral_m, true);
+  s.Add("lidar.half_length_m", &lidar_half_length_m, "row points used, ahead and behind the robot", GreaterThan(0.0));
+  s.Add("lidar.min_points", &lidar_min_points, "fewest row points for a line fit", AtLeast(2));
+  s.Add("lidar.huber_m", &lidar_huber_m, "Huber scale of the weighted robust line fit", GreaterThan(0.0));
+  s.Add("sensors.encoder_max_gap_s", &encoder_max_gap_s, "a frame this far from an encoder reading has no speed", GreaterThan(0.0));
+  s.Add("sensors.lidar_max_gap_s", &lidar_max_gap_s, "a frame this far from a LIDAR scan has no distance", GreaterThan(0.0));
+  s.Add("max_depth_disagreement", &max_depth_disagreement, "flow and LIDAR depths must agree within this fraction", GreaterThan(0.0));
+  s.Add("track.gate_px", &track_gate_px, "largest jump from a track's predicted position", GreaterThan(0.0));
+  s.Add("track.max_missed", &track_max_missed, "frames a track may go unseen", AtLeast(0));
+  s.Add("track.min_frames", &min_track_frames, "frames a track needs to count as a stem", AtLeast(1));
+  s.Add("track.trim_fraction", &trim_fraction, "fraction trimmed from each end for a stem's robust mean", InRange(0.0, 0.45));
+  s.Add("histogram_bin_mm", &histogram_bin_mm, "bin width of the per-plot histogram", GreaterThan(0.0));
+}
+
+namespace stemwidth {
+
+std::vector<std::vector<double>> ReadNumericCsv(const fs::path& file, const std::vector<std::string>& columns) {
+  std::ifstream in(file);
+  if (!in) throw InputError(file, "cannot open the file");
+  std::string line;
+  std::string expected;
+  for (const auto& c : columns) expected += (expected.empty() ? "" : ",") + c;
+  if (!std::getline(in, line)) throw InputError(file, "empty file; expected the header '" + expected + "'");
+  if (!line.empty() && line.back() == '\r') line.pop_back();
+  if (line != expected) throw InputError(file, "line 1: expected the header '" + expected + "', found '" + line + "'");
+  std::vector<std::vector<double>> rows;
+  size_t number = 1;
+  while (std::getline(in, line)) {
+    ++number;
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.empty()) continue;
+    std::vector<double> row;
+    std::stringstream fields(line);
+    std::string field;
+    while (std::getline(fields, field, ',')) {
+      char* end = nullptr;
+      const double v = std::strtod(field.c_str(), &end);
+      if (field.empty() || end == nullptr || *end != '\0' || !std::isfinite(v))
+        throw InputError(file, "line " + std::to_string(number) + ": '" + field + "' is not a finite number");
+      row.push_back(v);
+    }
+    if (row.size() != columns.size())
+      throw InputError(file, "line " + std::to_string(number) + ": expected " + std::to_string(columns.size()) +
+                                 " fields, found " + std::to_string(row.size()));
+    if (!rows.empty() && row[0] < rows.back()[0])
+      throw InputError(file, "line " + std::to_string(number) + ": time " + std::to_string(row[0]) +
+                                 " s goes back from " + std::to_string(rows.back()[0]) + " s");
+    rows.push_back(std::move(row));
+  }
+  return rows;
+}
+
+std::optional<double> EncoderSpeed::At(double t, double max_gap) const {
+  if (t_.empty()) return std::nullopt;
+  const auto it = std::lower_bound(t_.begin(), t_.end(), t);
+  const size_t i = static_cast<size_t>(it - t_.begin());
+  if (i < t_.size() && t_[i] == t) return v_[i];
+  if (i == 0 || i == t_.size()) {
+    // Outside the readings: only the nearest one, within the gap.
+    const size_t j = i == 0 ? 0 : t_.size() - 1;
+    if (std::abs(t_[j] - t) > max_gap) return std::nullopt;
+    return v_[j];
+  }
+  if (t - t_[i - 1] > max_gap && t_[i] - t > max_gap) return std::nullopt;
+  const double w = (t - t_[i - 1]) / (t_[i] - t_[i - 1]);
+  return v_[i - 1] * (1 - w) + v_[i] * w;
+}
+
+EncoderSpeed::EncoderSpeed(const fs::path& file) {
+  for (const auto& row : ReadNumericCsv(file, {"t_s", "speed_mps"})) {
+    if (!t_.empty() && row[0] == t_.back()) throw InputError(file, "two readings at t = " + std::to_string(row[0]) + " s");
+    t_.push_back(row[0]);
+    v_.push_back(row[1]);
+  }
+  if (t_.empty()) throw InputError(file, "no encoder readings (only a header)");
+}
+
+std::optional<double> FitRowDistance(const std::vector<double>& angle, const std::vector<double>& range,
+                                     const StemWidthOptions& o, int* used) {
+  std::vector<double> xs, ys;
+  for (size_t i = 0; i < angle.size(); ++i) {
+    const double r = range[i];
+    if (!(r > 0) || r < o.lidar_min_range_m) continue;
+    const double x = r * std::cos(angle[i]), lateral = -r * std::sin(angle[i]);  // camera on the right
+    if (lateral < o.lidar_min_lateral_m || lateral > o.lidar_max_lateral_m || std::abs(x) > o.lidar_half_length_m) continue;
+    xs.push_back(x);
+    ys.push_back(lateral);
+  }
+  if (used) *used = static_cast<int>(xs.size());
+  if (static_cast<int>(xs.size()) < o.lidar_min_points) return std::nullopt;
+  // Weighted robust regression lateral = a + b x (IRLS with Huber weights), started from the median:
+  // the row's stems and leaves scatter about the line, with a long tail of stray returns.
+  std::vector<double> sorted = ys;
+  std::nth_element(sorted.begin(), sorted.begin() + static_cast<long>(sorted.size() / 2), sorted.end());
+  double a = sorted[sorted.size() / 2], b = 0;
+  for (int iteration = 0; iteration < 10; ++iteration) {
+    double sw = 0, sx = 0, sy = 0, sxx = 0, sxy = 0;
+    for (size_t i = 0; i < xs.size(); ++i) {
+      const double r = std::abs(ys[i] - a - b * xs[i]);
+      const double w = r <= o.lidar_huber_m ? 1.0 : o.lidar_huber_m / r;
+      sw += w;
+      sx += w * xs[i];
+      sy += w * ys[i];
+      sxx += w * xs[i] * xs[i];
+      sxy += w * xs[i] * ys[i];
+    }
+    const double det = sw * sxx - sx * sx;
+    if (std::abs(det) < 1e-12) break;
+    b = (sw * sxy - sx * sy) / det;
+    a = (sy - b * sx) / sw;
+  }
+  return a / std::sqrt(1 + b * b);
+}
+
+LidarDistances::LidarDistances(const fs::path& file, const StemWidthOptions& o) {
+  const auto rows = ReadNumericCsv(file, {"t_s", "angle_rad", "range_m"});
+  if (rows.empty()) throw InputError(file, "no LIDAR returns (only a header)");
+  size_t i = 0;
+  while (i < rows.size()) {
+    size_t j = i;
+    std::vector<double> angle, range;
+    while (j < rows.size() && rows[j][0] == rows[i][0]) {
+      angle.push_back(rows[j][1]);
+      range.push_back(rows[j][2]);
+      ++j;
+    }
+    t_.push_back(rows[i][0]);
+    int used = 0;
+    const auto d = FitRowDistance(angle, range, o, &used);
+    lateral_.push_back(d ? *d : std::nan(""));
+    if (!d) ++empty_scans_;
+    i = j;
+  }
+  if (empty_scans_ == static_cast<int>(t_.size()))
+    throw InputError(file, "no LIDAR scan has the " + std::to_string(o.lidar_min_points) +
+                               " row points a line fit needs (every scan empty or filtered out; check lidar.* options)");
+}
+
+std::optional<double> LidarDistances::LateralAt(double t, double max_gap) const {
+  const auto it = std::lower_bound(t_.begin(), t_.end(), t);
+  size_t best = t_.size();
+  double gap = 1e300;
+  for (const size_t k : {static_cast<size_t>(it - t_.begin()), static_cast<size_t>(it - t_.begin()) - 1}) {
+    if (k >= t_.size() || std::isnan(lateral_[k])) continue;
+    if (std::abs(t_[k] - t) < gap) {
+      gap = std::abs(t_[k] - t);
+      best = k;
+    }
+  }
+  if (best == t_.size() || gap > max_gap) return std::nullopt;
+  return lateral_[best];
+}
+
+// ---- foreground ----
+
+std::vector<Detection> DetectStems(const cv::Mat& window_gray, const StemWidthOptions& o, cv::Mat* hull_mask) {
+  cv::Mat edges, mask;
+  cv::Canny(window_gray, edges, o.canny_low, o.canny_high);
+  cv::dilate(edges, mask, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(o.dilate_width, o.dilate_height)));
+  cv::erode(mask, mask, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(o.erode_size, o.erode_size)));
+  cv::bitwise_not(mask, mask);
+  cv::Mat labels, stats, centroids;
+  const int n = cv::connectedComponentsWithStats(mask, labels, stats, centroids, 8, CV_32S);
+  std::vector<Detection> out;
+  *hull_mask = cv::Mat::zeros(window_gray.size(), CV_8U);
+  const double max_tilt = o.max_tilt_deg * M_PI / 180;
+  const int correction = o.correct_morphology ? o.dilate_width - o.erode_size : 0;
+  for (int k = 1; k < n; ++k) {
+    const int area = stats.at<int>(k, cv::CC_STAT_AREA);
+    if (area < o.min_area_px) continue;
+    const int left = stats.at<int>(k, cv::CC_STAT_LEFT), width = stats.at<int>(k, cv::CC_STAT_WIDTH);
+    const int top = stats.at<int>(k, cv::CC_STAT_TOP), height = stats.at<int>(k, cv::CC_STAT_HEIGHT);
+    // A component cut by the window's side is a stem partly outside it: its width would be short.
+    // (The paper's single window does not need this; tracking measures the stem in other frames.)
+    if (left == 0 || left + width >= window_gray.cols) continue;
+    const cv::Rect box(left, top, width, height);
+    const cv::Mat component = labels(box) == k;
+    const cv::Moments m = cv::moments(component, true);
+    const double mu20 = m.mu20 / m.m00, mu02 = m.mu02 / m.m00, mu11 = m.mu11 / m.m00;
+    const double common = std::sqrt(0.25 * (mu20 - mu02) * (mu20 - mu02) + mu11 * mu11);
+    const double l1 = 0.5 * (mu20 + mu02) + common, l2 = 0.5 * (mu20 + mu02) - common;
+    if (!(l1 > 0)) continue;
+    const double eccentricity = std::sqrt(std::max(0.0, 1 - l2 / l1));
+    if (eccentricity < o.min_eccentricity) continue;
+    const double major = 0.5 * std::atan2(2 * mu11, mu20 - mu02);  // from the image x axis
+    const double tilt = std::abs(std::abs(major) - M_PI / 2);
+    if (tilt > max_tilt) continue;
+    std::vector<std::vector<cv::Point>> contours;
+    cv::findContours(component, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
+    std::vector<cv::Point> all;
+    for (const auto& c : contours) all.insert(all.end(), c.begin(), c.end());
+    std::vector<cv::Point> hull;
+    cv::convexHull(all, hull);
+    cv::Mat hull_box = cv::Mat::zeros(box.size(), CV_8U);
+    cv::fillConvexPoly(hull_box, hull, cv::Scalar(255));
+    Detection d;
+    d.box = box;
+    d.eccentricity = eccentricity;
+    d.tilt_deg = tilt * 180 / M_PI;
+    for (int i = 0; i < o.lines; ++i) {
+      const int row = static_cast<int>((i + 0.5) * window_gray.rows / o.lines);
+      if (row < top || row >= top + height) {
+        d.wp.push_back(std::nan(""));
+        continue;
+      }
+      const int count = cv::countNonZero(hull_box.row(row - top));
+      d.wp.push_back(count > 0 ? count + correction : std::nan(""));
+    }
+    int valid = 0;
+    double sum = 0;
+    for (const double w : d.wp)
+      if (!std::isnan(w)) {
+        ++valid;
+        sum += w;
+      }
+    if (valid < o.min_lines) continue;
+    d.wp_mean = sum / valid;
+    d.u = left + m.m10 / m.m00;
+    d.v = top + m.m01 / m.m00;
+    hull_box.copyTo((*hull_mask)(box), hull_box);
+    d.hull = hull_box;
+    out.push_back(std::move(d));
+  }
+  std::sort(out.begin(), out.end(), [](const Detection& a, const Detection& b) { return a.u < b.u; });
+  // A leaf crossing a stem cuts it into pieces above and below: pieces that overlap in x are one
+  // stem (else tracking would count it twice). Their lines do not overlap; where they do, average.
+  std::vector<Detection> merged;
+  for (auto& d : out) {
+    if (!merged.empty()) {
+      Detection& m = merged.back();
+      const int lo = std::max(m.box.x, d.box.x), hi = std::min(m.box.x + m.box.width, d.box.x + d.box.width);
+      if (hi - lo > 0.5 * std::min(m.box.width, d.box.width)) {
+        const double am = cv::countNonZero(m.hull), ad = cv::countNonZero(d.hull);
+        for (size_t i = 0; i < m.wp.size(); ++i)
+          m.wp[i] = std::isnan(m.wp[i]) ? d.wp[i] : std::isnan(d.wp[i]) ? m.wp[i] : 0.5 * (m.wp[i] + d.wp[i]);
+        m.u = (m.u * am + d.u * ad) / (am + ad);
+        m.v = (m.v * am + d.v * ad) / (am + ad);
+        const cv::Rect box = m.box | d.box;
+        cv::Mat hull = cv::Mat::zeros(box.size(), CV_8U);
+        m.hull.copyTo(hull(m.box - box.tl()));
+        cv::Mat part = hull(d.box - box.tl());
+        cv::bitwise_or(part, d.hull, part);
+        m.hull = hull;
+        m.box = box;
+        double sum = 0;
+        int valid = 0;
+        for (const double w : m.wp)
+          if (!std::isnan(w)) { sum += w; ++valid; }
+        m.wp_mean = sum / valid;
+        continue;
+      }
+    }
+    merged.push_back(std::move(d));
+  }
+  return merged;
+}
+
+double MedianFlowX(const cv::Mat& flow, const Detection& d, double scale) {
+  std::vector<float> values;
+  for (int r = 0; r < d.hull.rows; r += 2)
+    for (int c = 0; c < d.hull.cols; c += 2) {
+      if (!d.hull.at<uchar>(r, c)) continue;
+      const int fr = std::min(flow.rows - 1, static_cast<int>((d.box.y + r) * scale));
+      const int fc = std::min(flow.cols - 1, static_cast<int>((d.box.x + c) * scale));
+      values.push_back(flow.at<cv::Vec2f>(fr, fc)[0]);
+    }
+  if (values.empty()) return std::nan("");
+  std::nth_element(values.begin(), values.begin() + static_cast<long>(values.size() / 2), values.end());
+  return values[values.size() / 2] / scale;
+}
+
+double TrimmedMean(std::vector<double> v, double trim) {
+  v.erase(std::remove_if(v.begin(), v.end(), [](double x) { return std::isnan(x); }), v.end());
+  if (v.empty()) return std::nan("");
+  std::sort(v.begin(), v.end());
+  const size_t cut = static_cast<size_t>(std::floor(trim * static_cast<double>(v.size())));
+  double sum = 0;
+  size_t n = 0;
+  for (size_t i = cut; i + cut < v.size(); ++i, ++n) sum += v[i];
+  return n ? sum / static_cast<double>(n) : std::nan("");
+}
+
+}  // namespace stemwidth
+
+namespace {
+
+using namespace stemwidth;
+
+std::string Num(double v, int digits) {
+  if (std::isnan(v)) return "";
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.*f", digits, v);
+  return buf;
+}
+
+// CPU time of this thread: per-frame cost that a loaded machine does not inflate.
+double ThreadCpuSeconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+struct Track {
+  int id = 0;
+  double u = 0;           // last centre, full-frame px
+  double velocity = 0;    // px per frame
+  int last_frame = 0;
+  std::vector<double> flow_mm, lidar_mm, x_m;
+};
+
+struct Stem {
+  int id = 0;
+  double x_m = 0;
+  int frames = 0;
+  double flow_mm = 0, lidar_mm = 0;
+};
+
+void DrawHistogram(const fs::path& file, const std::vector<Stem>& stems, double bin_mm, const std::string& title) {
+  double hi = 10;
+  for (const auto& s : stems) hi = std::max({hi, s.flow_mm, s.lidar_mm});
+  const int bins = std::max(1, static_cast<int>(std::ceil(hi / bin_mm)));
+  std::vector<int> flow(static_cast<size_t>(bins), 0), lidar(static_cast<size_t>(bins), 0);
+  for (const auto& s : stems) {
+    if (!std::isnan(s.flow_mm)) ++flow[static_cast<size_t>(std::clamp(static_cast<int>(s.flow_mm / bin_mm), 0, bins - 1))];
+    if (!std::isnan(s.lidar_mm)) ++lidar[static_cast<size_t>(std::clamp(static_cast<int>(s.lidar_mm / bin_mm), 0, bins - 1))];
+  }
+  const int peak = std::max(1, std::max(*std::max_element(flow.begin(), flow.end()), *std::max_element(lidar.begin(), lidar.end())));
+  const int w = 640, h = 360, left = 40, bottom = 320, top = 40;
+  cv::Mat3b img(h, w, cv::Vec3b(255, 255, 255));
+  const double bw = static_cast<double>(w - left - 20) / bins;
+  for (int b = 0; b < bins; ++b) {
+    const int x0 = left + static_cast<int>(b * bw);
+    const int hf = (bottom - top) * flow[static_cast<size_t>(b)] / peak, hl = (bottom - top) * lidar[static_cast<size_t>(b)] / peak;
+    cv::rectangle(img, cv::Point(x0, bottom - hf), cv::Point(x0 + static_cast<int>(bw / 2), bottom), cv::Scalar(40, 40, 220), -1);
+    cv::rectangle(img, cv::Point(x0 + static_cast<int>(bw / 2), bottom - hl), cv::Point(x0 + static_cast<int>(bw), bottom), cv::Scalar(0, 200, 230), -1);
+    if (b % 5 == 0) cv::putText(img, Num(b * bin_mm, 0), cv::Point(x0, bottom + 16), cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0));
+  }
+  cv::line(img, cv::Point(left, bottom), cv::Point(w - 20, bottom), cv::Scalar(0, 0, 0));
+  cv::putText(img, title + ": stem width, mm (red flow, yellow LIDAR)", cv::Point(left, 24), cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0));
+  std::vector<uchar> bytes;
+  cv::imencode(".png", img, bytes);
+  WriteFileAtomic(file, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()));
+}
+
+}  // namespace
+
+void RunStemWidth(const StemWidthRequest& request) {
+  const StemWidthOptions& o = request.options;
+  const Scan scan = LoadScan(request.scan);
+  if (scan.kind != ScanKind::kStemVideo)
+    throw UsageError(scan.file.string() + ": kind \"" + ScanKindName(scan.kind) + "\"; stem-width reads stem_video scans");
+  const RigCamera* camera = scan.rig->Find(o.camera);
+  if (camera == nullptr) {
+    std::string names;
+    for (const auto& c : scan.rig->cameras) names += (names.empty() ? "" : ", ") + c.name;
+    throw InputError(scan.rig->file, "no camera named \"" + o.camera + "\" (phenotype.stem_width.camera); the rig has " + names);
+  }
+  if (!camera->params)
+    throw InputError(scan.rig->file, "camera \"" + o.camera + "\" has no intrinsics ('params'); stem width needs the focal length");
+  const double fx = (*camera->params)[0];
+  const double cx = camera->model == CameraModel::kSimplePinhole || camera->model == CameraModel::kSimpleRadial
+                        ? (*camera->params)[1] : (*camera->params)[2];
+
+  StageRun run({.name = "stem_width",
+                .out_dir = request.work / "phenotype" / "stem_width",
+                .inputs = scan.ReferencedFiles(),
+                .outputs = {"frames.csv", "stems.csv", "plot_stem_width.csv", "histogram.png"},
+                .config = OptionsJson(o),
+                .command_line = request.command_line,
+                .force = request.force});
+  if (!run.Prepare()) return;
+  const auto started = std::chrono::steady_clock::now();
+  // One thread: a campaign runs scans side by side, and OpenCV's pool on a small window costs
+  // more in hand-offs than it saves (and makes per-frame times depend on the machine's load).
+  cv::setNumThreads(1);
+
+  std::string frames_csv = "capture,frame,t_s,status,track";
+  for (int i = 1; i <= o.lines; ++i) frames_csv += ",wp" + std::to_string(i) + "_px";
+  frames_csv += ",wp_mean_px,u_px,flow_vx_px,speed_mps,distance_m,width_flow_mm,width_lidar_mm\n";
+  std::vector<Stem> stems;
+  std::map<std::string, int> counts;
+  int frames_total = 0, next_track = 1;
+  double process_seconds = 0, decode_seconds = 0, process_cpu_seconds = 0;
+
+  for (const Capture& cap : scan.captures) {
+    const EncoderSpeed encoder(cap.encoder);
+    const LidarDistances lidar(cap.lidar, o);
+    if (lidar.empty_scans() > 0)
+      spdlog::warn("{}: {} of {} LIDAR scans have too few row points for a fit; frames near them have no distance",
+                        cap.lidar.string(), lidar.empty_scans(), lidar.scans());
+    const bool pattern = cap.video.find('%') != std::string::npos;
+    cv::VideoCapture video(cap.video, pattern ? cv::CAP_IMAGES : cv::CAP_ANY);
+    if (!video.isOpened()) throw InputError(cap.video, "OpenCV cannot open this as a video (unknown codec, or not a video)");
+    const double declared = video.get(cv::CAP_PROP_FRAME_COUNT);
+    cv::Mat frame, gray, window, small, prev_small, flow;
+    std::vector<Track> active;
+    auto close_track = [&](const Track& t) {
+      if (static_cast<int>(t.flow_mm.size()) < o.min_track_frames) {
+        ++counts["short_tracks"];
+        return;
+      }
+      Stem s;
+      s.id = static_cast<int>(stems.size()) + 1;
+      s.frames = static_cast<int>(t.flow_mm.size());
+      s.flow_mm = TrimmedMean(t.flow_mm, o.trim_fraction);
+      s.lidar_mm = TrimmedMean(t.lidar_mm, o.trim_fraction);
+      s.x_m = TrimmedMean(t.x_m, o.trim_fraction);
+      stems.push_back(s);
+    };
+    int n = 0;
+    double x_camera = 0, last_t = 0;
+    std::optional<double> last_speed;
+    for (;; ++n) {
+      const auto decode0 = std::chrono::steady_clock::now();
+      if (!video.read(frame) || frame.empty()) break;
+      const auto t0 = std::chrono::steady_clock::now();
+      const double cpu0 = ThreadCpuSeconds();
+      decode_seconds += std::chrono::duration<double>(t0 - decode0).count();
+      ++frames_total;
+      const double t = n / cap.fps;
+      if (frame.cols != camera->width || frame.rows != camera->height)
+        throw InputError(cap.video, "frame " + std::to_string(n) + " is " + std::to_string(frame.cols) + "x" +
+                                        std::to_string(frame.rows) + ", but rig camera \"" + o.camera + "\" is " +
+                                        std::to_string(camera->width) + "x" + std::to_string(camera->height));
+      const int wh = o.window_height > 0 ? o.window_height : frame.rows - o.window_y;
+      const cv::Rect roi(o.window_x, o.window_y, o.window_width, wh);
+      if ((roi & cv::Rect(0, 0, frame.cols, frame.rows)) != roi)
+        throw UsageError("phenotype.stem_width.window (" + std::to_string(roi.x) + ", " + std::to_string(roi.y) + ", " +
+                         std::to_string(roi.width) + "x" + std::to_string(roi.height) + ") does not fit the " +
+                         std::to_string(frame.cols) + "x" + std::to_string(frame.rows) + " frame");
+      if (frame.channels() == 3) cv::cvtColor(frame(roi), window, cv::COLOR_BGR2GRAY);
+      else frame(roi).copyTo(window);
+      if (o.flow_full_frame) {
+        cv::Mat full;
+        if (frame.channels() == 3) cv::cvtColor(frame, full, cv::COLOR_BGR2GRAY);
+        else full = frame;
+        cv::resize(full, small, cv::Size(), o.flow_scale, o.flow_scale, cv::INTER_AREA);
+      } else {
+        cv::resize(window, small, cv::Size(), o.flow_scale, o.flow_scale, cv::INTER_AREA);
+      }
+      // The camera's travel from the encoder, for positions along the row.
+      const auto speed = encoder.At(t, o.encoder_max_gap_s);
+      if (speed && last_speed) x_camera += 0.5 * (*speed + *last_speed) * (t - last_t);
+      else if (speed) x_camera += *speed * (t - last_t);
+      last_t = t;
+      last_speed = speed;
+      const auto lateral = lidar.LateralAt(t, o.lidar_max_gap_s);
+      std::string status;
+      if (prev_small.empty()) status = "first_frame";
+      else if (!speed) status = "no_encoder";
+      else if (!lateral) status = "no_lidar";
+      std::vector<Detection> detections;
+      if (status.empty()) {
+        cv::Mat hull_mask;
+        detections = DetectStems(window, o, &hull_mask);
+        if (detections.empty()) status = "no_stem";
+        else
+          cv::calcOpticalFlowFarneback(prev_small, small, flow, o.flow_pyr_scale, o.flow_levels, o.flow_winsize,
+                                       o.flow_iterations, o.flow_poly_n, o.flow_poly_sigma, 0);
+      }
+      small.copyTo(prev_small);
+      const std::string prefix = cap.id + "," + std::to_string(n) + "," + Num(t, 4) + ",";
+      if (!status.empty()) {
+        ++counts[status];
+        frames_csv += prefix + status + ",";
+        for (int i = 0; i <= o.lines + 1; ++i) frames_csv += ",";
+        frames_csv += (speed ? Num(*speed, 4) : "") + "," +
+                      (lateral ? Num(*lateral - cap.camera_from_lidar_lateral_m, 4) : "") + ",,\n";
+      } else {
+        ++counts["with_stems"];
+      }
+      const double distance = lateral ? *lateral - cap.camera_from_lidar_lateral_m : 0;
+      // Associate detections with tracks by predicted position, nearest first.
+      std::vector<int> assigned(detections.size(), -1);
+      std::vector<bool> used(active.size(), false);
+      std::vector<std::pair<double, std::pair<size_t, size_t>>> pairs;
+      for (size_t d = 0; d < detections.size(); ++d)
+        for (size_t k = 0; k < active.size(); ++k) {
+          const double predicted = active[k].u + active[k].velocity * (n - active[k].last_frame);
+          const double gap = std::abs(predicted - (detections[d].u + o.window_x));
+          if (gap < std::max(o.track_gate_px, 0.3 * detections[d].wp_mean)) pairs.push_back({gap, {d, k}});
+        }
+      std::sort(pairs.begin(), pairs.end());
+      for (const auto& [gap, dk] : pairs)
+        if (assigned[dk.first] < 0 && !used[dk.second]) {
+          assigned[dk.first] = static_cast<int>(dk.second);
+          used[dk.second] = true;
+        }
+      for (size_t d = 0; d < detections.size(); ++d) {
+        Detection& det = detections[d];
+        const double u = det.u + o.window_x;
+        Detection at = det;  // flow is sampled in the flow image's own frame
+        if (o.flow_full_frame) at.box += cv::Point(o.window_x, o.window_y);
+        const double vx = MedianFlowX(flow, at, o.flow_scale);
+        const double cosine = o.correct_view_angle ? std::cos(std::atan((u - cx) / fx)) : 1.0;
+        const double k = det.wp_mean * cosine / fx;  // width per metre of depth
+        // Depth of the stem's axis: the sensors see its near surface, half a width closer.
+        const double surface = o.correct_surface_depth ? 1.0 / (1.0 - 0.5 * k) : 1.0;
+        const double depth_flow = (*speed / cap.fps) / vx * fx;
+        std::string why;
+        if (!(vx > o.min_flow_px)) why = "no_flow";
+        else if (std::abs(depth_flow - distance) > o.max_depth_disagreement * distance) why = "other_row";
+        const double w_flow = why.empty() ? 1000 * k * depth_flow * surface : std::nan("");
+        const double w_lidar = why.empty() ? 1000 * k * distance * surface : std::nan("");
+        int track = 0;
+        if (why.empty()) {
+          if (assigned[d] < 0) {
+            active.push_back(Track{next_track++, u, vx, n, {}, {}, {}});
+            used.push_back(true);
+            assigned[d] = static_cast<int>(active.size()) - 1;
+          }
+          Track& tr = active[static_cast<size_t>(assigned[d])];
+          tr.velocity = vx;
+          tr.u = u;
+          tr.last_frame = n;
+          tr.flow_mm.push_back(w_flow);
+          tr.lidar_mm.push_back(w_lidar);
+          // Along the row: the camera's travel plus the stem's offset from the optical axis. The
+          // stem moves towards +u as the robot drives on, so it lies ahead by (cx - u) D / f.
+          tr.x_m.push_back(x_camera + (cx - u) * distance / fx);
+          track = tr.id;
+        } else {
+          ++counts["rejected_" + why];
+        }
+        frames_csv += prefix + (why.empty() ? "stem" : why) + "," + (track ? std::to_string(track) : "");
+        for (const double w : det.wp) frames_csv += "," + Num(w, 0);
+        frames_csv += "," + Num(det.wp_mean, 2) + "," + Num(u, 1) + "," + Num(vx, 3) + "," + Num(*speed, 4) + "," +
+                      Num(distance, 4) + "," + Num(w_flow, 2) + "," + Num(w_lidar, 2) + "\n";
+      }
+      // Close tracks unseen for too long.
+      for (size_t k = 0; k < active.size();) {
+        if (n - active[k].last_frame > o.track_max_missed) {
+          close_track(active[k]);
+          active.erase(active.begin() + static_cast<long>(k));
+        } else {
+          ++k;
+        }
+      }
+      process_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      process_cpu_seconds += ThreadCpuSeconds() - cpu0;
+    }
+    for (const Track& t : active) close_track(t);
+    if (n == 0) throw InputError(cap.video, "no frame could be read (empty or damaged video)");
+    if (declared > 0 && n < static_cast<int>(declared) - 1)
+      throw InputError(cap.video, "the video stops early: read " + std::to_string(n) + " of the " +
+                                      std::to_string(static_cast<int>(declared)) + " frames its header declares (truncated file?)");
+    const int without = counts["no_encoder"] + counts["no_lidar"];
+    if (without >= n - 1)
+      throw InputError(cap.encoder, "no frame of " + cap.video + " (0 to " + Num((n - 1) / cap.fps, 2) +
+                                        " s) has both an encoder reading (" + cap.encoder.string() + ") and a LIDAR row distance (" +
+                                        cap.lidar.string() + ") in time: their timestamps do not cover the video");
+    if (without > 0)
+      spdlog::warn("{}: {} of {} frames skipped without sensor data ({} no encoder speed, {} no LIDAR distance)",
+                        cap.video, without, n, counts["no_encoder"], counts["no_lidar"]);
+  }
+  std::sort(stems.begin(), stems.end(), [](const Stem& a, const Stem& b) { return a.x_m < b.x_m; });
+  std::string stems_csv = "scan_id,plot,stem,x_m,frames,width_flow_mm,width_lidar_mm\n";
+  double sf = 0, sl = 0, qf = 0, ql = 0;
+  int nf = 0, nl = 0;
+  for (size_t i = 0; i < stems.size(); ++i) {
+    const Stem& s = stems[i];
+    stems_csv += scan.scan_id + "," + scan.plot + "," + std::to_string(i + 1) + "," + Num(s.x_m, 4) + "," +
+                 std::to_string(s.frames) + "," + Num(s.flow_mm, 2) + "," + Num(s.lidar_mm, 2) + "\n";
+    if (!std::isnan(s.flow_mm)) { sf += s.flow_mm; qf += s.flow_mm * s.flow_mm; ++nf; }
+    if (!std::isnan(s.lidar_mm)) { sl += s.lidar_mm; ql += s.lidar_mm * s.lidar_mm; ++nl; }
+  }
+  if (stems.empty())
+    throw InputError(scan.folder, "no stem was found in " + std::to_string(frames_total) +
+                                      " frames (check the window and components.* options); nothing to tabulate");
+  auto mean = [](double s, int n) { return n ? s / n : std::nan(""); };
+  auto sd = [](double s, double q, int n) { return n > 1 ? std::sqrt(std::max(0.0, (q - s * s / n) / (n - 1))) : std::nan(""); };
+  const double mf = mean(sf, nf), ml = mean(sl, nl), df = sd(sf, qf, nf), dl = sd(sl, ql, nl);
+  const std::string plot_csv = "scan_id,plot,stems,width_flow_mean_mm,width_flow_sd_mm,width_lidar_mean_mm,width_lidar_sd_mm\n" +
+                               scan.scan_id + "," + scan.plot + "," + std::to_string(stems.size()) + "," + Num(mf, 2) + "," +
+                               Num(df, 2) + "," + Num(ml, 2) + "," + Num(dl, 2) + "\n";
+  WriteFileAtomic(run.Output("frames.csv"), frames_csv);
+  WriteFileAtomic(run.Output("stems.csv"), stems_csv);
+  WriteFileAtomic(run.Output("plot_stem_width.csv"), plot_csv);
+  DrawHistogram(run.Output("histogram.png"), stems, o.histogram_bin_mm, scan.plot);
+  Json frame_counts = Json::object();
+  for (const auto& [k, v] : counts) frame_counts[k] = v;
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+  run.Complete({{"frames", frames_total}, {"frame_status", frame_counts}, {"stems", stems.size()},
+                {"width_flow_mean_mm", mf}, {"width_lidar_mean_mm", ml},
+                {"ms_per_frame", 1000 * process_seconds / std::max(1, frames_total)},
+                {"cpu_ms_per_frame", 1000 * process_cpu_seconds / std::max(1, frames_total)},
+                {"ms_per_frame_decode", 1000 * decode_seconds / std::max(1, frames_total)}, {"seconds", seconds}});
+  spdlog::info("{}: {} stems in {} frames; plot mean {} mm (flow), {} mm (LIDAR); {:.2f} ms per frame",
+                    scan.scan_id, stems.size(), frames_total, Num(mf, 2), Num(ml, 2), 1000 * process_seconds / std::max(1, frames_total));
+}
+
+int StemWidthMain(int argc, char** argv) {
+  return RunTool("phenotype stem-width", [&](CLI::App& app) {
+    app.description("stem_video scan -> WORK/phenotype/stem_width/{frames,stems,plot_stem_width}.csv (FORMATS.md)");
+    CommonOptions common;
+    std::string scan, work;
+    app.add_option("--scan", scan, "stem_video scan folder (or its scan.json)")->required();
+    app.add_option("--out", work, "work folder")->required();
+    AddCommonOptions(app, common);
+    app.footer(ConfigFooter<StemWidthOptions>());
+    app.parse(argc, argv);
+    SetupLogging("phenotype", ParseLogLevel(common.log_level));
+    StemWidthRequest request;
+    request.scan = scan;
+    request.work = work;
+    request.options = LoadOptions<StemWidthOptions>(common.config_file, common.sets);
+    request.command_line = CommandLine(argc, argv);
+    request.force = common.force;
+    RunStemWidth(request);
+    return 0;
+  });
+}
+
+}  // namespace phenopod

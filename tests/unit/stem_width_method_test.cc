@@ -1,0 +1,164 @@
+// The stem-width method's pieces against known answers: the row-line fit, the foreground and
+// pixel widths, encoder interpolation and coverage, the CSV readers and the config subsection.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <opencv2/imgproc.hpp>
+
+#include "phenopod/core/config.h"
+#include "phenopod/phenotype/phenotype.h"
+#include "phenopod/phenotype/stem_width.h"
+#include "phenopod/phenotype/stem_width_internal.h"
+#include "test_support.h"
+
+namespace phenopod {
+namespace {
+
+using namespace stemwidth;
+
+constexpr double kRowFitToleranceM = 0.004;  // a UTM-30LX's noise is ~1 cm per return
+constexpr double kPixelWidthTolerancePx = 2.5;
+
+TEST(StemWidthLidar, RowLineFitIgnoresNearLeavesAndOtherRows) {
+  StemWidthOptions o;
+  std::vector<double> angle, range;
+  cv::RNG rng(7);
+  const double lateral = 0.38;
+  for (int b = 0; b <= 1080; ++b) {
+    const double a = (-135 + 0.25 * b) * M_PI / 180;
+    double r = 0;
+    if (std::sin(a) < -0.05) r = lateral / -std::sin(a) + rng.gaussian(0.01);  // the row on the right
+    if (std::abs(r * std::cos(a)) > 2.5) r = 0;
+    if (rng.uniform(0.0, 1.0) < 0.1) r = rng.uniform(0.04, 0.24);               // leaves at the robot
+    if (std::sin(a) > 0.05) r = 0.38 / std::sin(a);                              // the other row
+    angle.push_back(a);
+    range.push_back(r);
+  }
+  int used = 0;
+  const auto d = FitRowDistance(angle, range, o, &used);
+  ASSERT_TRUE(d.has_value());
+  EXPECT_NEAR(*d, lateral, kRowFitToleranceM);
+  EXPECT_GT(used, 100);
+}
+
+TEST(StemWidthLidar, EmptyScanHasNoFit) {
+  StemWidthOptions o;
+  EXPECT_FALSE(FitRowDistance({}, {}, o).has_value());
+  EXPECT_FALSE(FitRowDistance({-1.5, -1.4}, {0.0, 0.0}, o).has_value());
+}
+
+// A smooth shaded stem of known width on a cluttered background.
+cv::Mat StemWindow(int stem_px, int left) {
+  cv::Mat img(480, 192, CV_8U);
+  cv::RNG rng(3);
+  img.setTo(30);
+  for (int i = 0; i < 400; ++i)
+    cv::ellipse(img, cv::Point(rng.uniform(0, 192), rng.uniform(0, 480)), cv::Size(rng.uniform(3, 20), rng.uniform(2, 8)),
+                rng.uniform(0.0, 180.0), 0, 360, cv::Scalar(rng.uniform(10, 70)), -1);
+  for (int c = left; c < left + stem_px; ++c) {
+    const double t = (c + 0.5 - left) / stem_px;
+    const int value = static_cast<int>(80 + 120 * std::sqrt(std::max(0.0, 1 - (2 * t - 1) * (2 * t - 1))));
+    img.col(c).setTo(value);
+  }
+  return img;
+}
+
+TEST(StemWidthForeground, OneStemItsWidthOnEightLines) {
+  StemWidthOptions o;
+  for (const int width : {30, 45, 60}) {
+    cv::Mat hull;
+    const auto found = DetectStems(StemWindow(width, 70), o, &hull);
+    ASSERT_EQ(found.size(), 1u) << width;
+    EXPECT_NEAR(found[0].wp_mean, width, kPixelWidthTolerancePx) << width;
+    EXPECT_EQ(found[0].wp.size(), 8u);
+    EXPECT_NEAR(found[0].u, 70 + width / 2.0, 2.0);
+    EXPECT_GT(found[0].eccentricity, 0.8);
+  }
+}
+
+TEST(StemWidthForeground, WithoutTheCorrectionTheMorphologyNarrowsTheStem) {
+  StemWidthOptions o;
+  o.correct_morphology = false;
+  cv::Mat hull;
+  const auto found = DetectStems(StemWindow(45, 70), o, &hull);
+  ASSERT_EQ(found.size(), 1u);
+  EXPECT_NEAR(found[0].wp_mean, 45 - (o.dilate_width - o.erode_size), kPixelWidthTolerancePx);
+}
+
+TEST(StemWidthForeground, StemCutByTheWindowSideAndBlankWindowGiveNothing) {
+  StemWidthOptions o;
+  cv::Mat hull;
+  EXPECT_TRUE(DetectStems(StemWindow(45, 0), o, &hull).empty());
+  cv::Mat blank(480, 192, CV_8U, cv::Scalar(40));
+  // A blank window is one big round-ish component touching every side: not a stem.
+  EXPECT_TRUE(DetectStems(blank, o, &hull).empty());
+}
+
+TEST(StemWidthForeground, HorizontalBandIsNotAStem) {
+  StemWidthOptions o;
+  cv::Mat img = StemWindow(1, 0);
+  img.setTo(30);
+  cv::RNG rng(5);
+  for (int i = 0; i < 400; ++i)
+    cv::circle(img, cv::Point(rng.uniform(0, 192), rng.uniform(0, 480)), rng.uniform(2, 8), cv::Scalar(rng.uniform(10, 70)), -1);
+  img.rowRange(200, 250).colRange(20, 170).setTo(180);
+  cv::Mat hull;
+  EXPECT_TRUE(DetectStems(img, o, &hull).empty());
+}
+
+class StemWidthFiles : public test::TempDirTest {};
+
+TEST_F(StemWidthFiles, EncoderInterpolatesAndKnowsItsCoverage) {
+  test::WriteText(Path("enc.csv"), "t_s,speed_mps\n0,0.4\n0.2,0.5\n0.4,0.3\n");
+  const EncoderSpeed e(Path("enc.csv"));
+  EXPECT_NEAR(*e.At(0.1, 0.45), 0.45, 1e-12);
+  EXPECT_NEAR(*e.At(0.4, 0.45), 0.3, 1e-12);
+  EXPECT_TRUE(e.At(0.6, 0.45).has_value());   // within a gap of the last reading
+  EXPECT_FALSE(e.At(1.0, 0.45).has_value());  // beyond the readings
+  EXPECT_FALSE(e.At(-0.5, 0.45).has_value());
+}
+
+TEST_F(StemWidthFiles, BadCsvsNameFileAndLine) {
+  test::WriteText(Path("a.csv"), "t,speed\n0,1\n");
+  EXPECT_TRUE(test::FailsWithInputError([&] { EncoderSpeed e(Path("a.csv")); }, Path("a.csv"), {"header 't_s,speed_mps'"}));
+  test::WriteText(Path("b.csv"), "t_s,speed_mps\n0,0.4\n0.2,abc\n");
+  EXPECT_TRUE(test::FailsWithInputError([&] { EncoderSpeed e(Path("b.csv")); }, Path("b.csv"), {"line 3", "'abc'"}));
+  test::WriteText(Path("c.csv"), "t_s,speed_mps\n0.5,0.4\n0.2,0.4\n");
+  EXPECT_TRUE(test::FailsWithInputError([&] { EncoderSpeed e(Path("c.csv")); }, Path("c.csv"), {"goes back"}));
+  test::WriteText(Path("d.csv"), "t_s,speed_mps\n");
+  EXPECT_TRUE(test::FailsWithInputError([&] { EncoderSpeed e(Path("d.csv")); }, Path("d.csv"), {"no encoder readings"}));
+  StemWidthOptions o;
+  test::WriteText(Path("l.csv"), "t_s,angle_rad,range_m\n");
+  EXPECT_TRUE(test::FailsWithInputError([&] { LidarDistances l(Path("l.csv"), o); }, Path("l.csv"), {"no LIDAR returns"}));
+  test::WriteText(Path("m.csv"), "t_s,angle_rad,range_m\n0,-1.5,0\n0,-1.4,0\n0.05,-1.5,0.1\n");
+  EXPECT_TRUE(test::FailsWithInputError([&] { LidarDistances l(Path("m.csv"), o); }, Path("m.csv"), {"no LIDAR scan has"}));
+}
+
+TEST(StemWidthRobust, TrimmedMeanDropsTheTails) {
+  EXPECT_NEAR(TrimmedMean({1, 2, 3, 4, 100}, 0.2), 3.0, 1e-12);
+  EXPECT_NEAR(TrimmedMean({2, std::nan(""), 4}, 0.0), 3.0, 1e-12);
+  EXPECT_TRUE(std::isnan(TrimmedMean({}, 0.2)));
+}
+
+TEST(StemWidthConfig, SubsectionIsItsOwnAndThePhenotypeSectionSkipsIt) {
+  const std::string yaml =
+      "phenotype:\n  nodes:\n    radius_expansion: 0.3\n  stem_width:\n    lines: 6\n    dilate: {width: 21}\n";
+  StemWidthOptions sw;
+  OptionSet a(StemWidthOptions::kSection);
+  sw.Declare(a);
+  ApplyConfigText(a, yaml, "test.yaml");
+  EXPECT_EQ(sw.lines, 6);
+  EXPECT_EQ(sw.dilate_width, 21);
+  PhenotypeOptions ph;
+  OptionSet b(PhenotypeOptions::kSection);
+  ph.Declare(b);
+  ApplyConfigText(b, yaml, "test.yaml");
+  EXPECT_DOUBLE_EQ(ph.node_radius_expansion, 0.3);
+  a.SetOverride("phenotype.stem_width.lines=4");
+  EXPECT_EQ(sw.lines, 4);
+  // Still strict about typos inside the subsection.
+  EXPECT_THROW(ApplyConfigText(a, "phenotype:\n  stem_width:\n    linse: 6\n", "t.yaml"), UsageError);
+}
+
+}  // namespace
+}  // namespace phenopod
