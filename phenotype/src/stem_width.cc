@@ -39,6 +39,7 @@ void StemWidthOptions::Declare(OptionSet& s) {
   s.Add("dilate.height", &dilate_height, "dilation rectangle height, px (paper: 3)", AtLeast(1));
   s.Add("erode.size", &erode_size, "erosion square side, px (paper: 15)", AtLeast(1));
   s.Add("components.min_area_px", &min_area_px, "smallest component kept as a stem", AtLeast(1));
+  s.Add("components.bands", &bands, "horizontal bands the mask is cut into before labelling (1 = the paper)", AtLeast(1));
   s.Add("components.min_eccentricity", &min_eccentricity, "least eccentricity of a stem component", InRange(0.0, 1.0));
   s.Add("components.max_tilt_deg", &max_tilt_deg, "largest tilt of a stem component from vertical", InRange(0.0, 90.0));
   s.Add("lines", &lines, "horizontal lines the pixel width is read on (paper: N = 8)", AtLeast(1));
@@ -54,6 +55,7 @@ void StemWidthOptions::Declare(OptionSet& s) {
   s.Add("flow.poly_n", &flow_poly_n, "Farneback polynomial neighbourhood (5 or 7)", InRange(5, 7));
   s.Add("flow.poly_sigma", &flow_poly_sigma, "Farneback polynomial Gaussian sigma", GreaterThan(0.0));
   s.Add("flow.full_frame", &flow_full_frame, "compute flow on the whole frame instead of the window (slow; a baseline)");
+  s.Add("flow.from_track", &flow_from_track, "a stem's V_X from its tracked centroid's slope, not per-frame Farneback medians");
   s.Add("flow.min_px", &min_flow_px, "least usable flow, px per frame", GreaterThan(0.0));
   s.Add("lidar.min_range_m", &lidar_min_range_m, "nearer LIDAR returns are leaves and are dropped", AtLeast(0.0));
   s.Add("lidar.min_lateral_m", &lidar_min_lateral_m, "camera-side row band, nearest lateral distance", AtLeast(0.0));
@@ -213,26 +215,23 @@ std::optional<double> LidarDistances::LateralAt(double t, double max_gap) const 
 
 // ---- foreground ----
 
-std::vector<Detection> DetectStems(const cv::Mat& window_gray, const StemWidthOptions& o, cv::Mat* hull_mask) {
-  cv::Mat edges, mask;
-  cv::Canny(window_gray, edges, o.canny_low, o.canny_high);
-  cv::dilate(edges, mask, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(o.dilate_width, o.dilate_height)));
-  cv::erode(mask, mask, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(o.erode_size, o.erode_size)));
-  cv::bitwise_not(mask, mask);
-  cv::Mat labels, stats, centroids;
-  const int n = cv::connectedComponentsWithStats(mask, labels, stats, centroids, 8, CV_32S);
-  std::vector<Detection> out;
-  *hull_mask = cv::Mat::zeros(window_gray.size(), CV_8U);
+namespace {
+
+// Stem candidates among the components of one band of the inverted edge mask (rows y0.. of a
+// window `rows` tall); boxes in window coordinates.
+void DetectInBand(const cv::Mat& band_mask, int y0, int rows, const StemWidthOptions& o, std::vector<Detection>* out) {
   const double max_tilt = o.max_tilt_deg * M_PI / 180;
   const int correction = o.correct_morphology ? o.dilate_width - o.erode_size : 0;
+  cv::Mat labels, stats, centroids;
+  const int n = cv::connectedComponentsWithStats(band_mask, labels, stats, centroids, 8, CV_32S);
   for (int k = 1; k < n; ++k) {
     const int area = stats.at<int>(k, cv::CC_STAT_AREA);
-    if (area < o.min_area_px) continue;
+    if (area * o.bands < o.min_area_px) continue;
     const int left = stats.at<int>(k, cv::CC_STAT_LEFT), width = stats.at<int>(k, cv::CC_STAT_WIDTH);
     const int top = stats.at<int>(k, cv::CC_STAT_TOP), height = stats.at<int>(k, cv::CC_STAT_HEIGHT);
     // A component cut by the window's side is a stem partly outside it: its width would be short.
     // (The paper's single window does not need this; tracking measures the stem in other frames.)
-    if (left == 0 || left + width >= window_gray.cols) continue;
+    if (left == 0 || left + width >= band_mask.cols) continue;
     const cv::Rect box(left, top, width, height);
     const cv::Mat component = labels(box) == k;
     const cv::Moments m = cv::moments(component, true);
@@ -258,7 +257,7 @@ std::vector<Detection> DetectStems(const cv::Mat& window_gray, const StemWidthOp
     d.eccentricity = eccentricity;
     d.tilt_deg = tilt * 180 / M_PI;
     for (int i = 0; i < o.lines; ++i) {
-      const int row = static_cast<int>((i + 0.5) * window_gray.rows / o.lines);
+      const int row = static_cast<int>((i + 0.5) * rows / o.lines) - y0;
       if (row < top || row >= top + height) {
         d.wp.push_back(std::nan(""));
         continue;
@@ -273,13 +272,37 @@ std::vector<Detection> DetectStems(const cv::Mat& window_gray, const StemWidthOp
         ++valid;
         sum += w;
       }
-    if (valid < o.min_lines) continue;
+    if (valid < 1) continue;
     d.wp_mean = sum / valid;
     d.u = left + m.m10 / m.m00;
-    d.v = top + m.m01 / m.m00;
-    hull_box.copyTo((*hull_mask)(box), hull_box);
+    d.v = y0 + top + m.m01 / m.m00;
+    d.box.y += y0;
     d.hull = hull_box;
-    out.push_back(std::move(d));
+    out->push_back(std::move(d));
+  }
+}
+
+}  // namespace
+
+
+std::vector<Detection> DetectStems(const cv::Mat& window_gray, const StemWidthOptions& o, cv::Mat* hull_mask) {
+  cv::Mat edges, mask;
+  cv::Canny(window_gray, edges, o.canny_low, o.canny_high);
+  cv::dilate(edges, mask, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(o.dilate_width, o.dilate_height)));
+  cv::erode(mask, mask, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(o.erode_size, o.erode_size)));
+  cv::bitwise_not(mask, mask);
+  std::vector<Detection> out;
+  *hull_mask = cv::Mat::zeros(window_gray.size(), CV_8U);
+  // Labelled per horizontal band: a leaf whose near-horizontal edge the 25x3 / 15x15 pair erases
+  // joins the stem's white region to its own, and the joint component fails every filter. Cut
+  // into bands, the stem's other pieces still pass; pieces of one stem are merged below.
+  // (The paper labels the whole window: components.bands = 1.)
+  const int band_height = (window_gray.rows + o.bands - 1) / o.bands;
+  for (int band = 0; band < o.bands; ++band) {
+    const int y0 = band * band_height, y1 = std::min(window_gray.rows, y0 + band_height);
+    if (y1 <= y0) break;
+    const cv::Mat band_mask = mask.rowRange(y0, y1).clone();
+    DetectInBand(band_mask, y0, window_gray.rows, o, &out);
   }
   std::sort(out.begin(), out.end(), [](const Detection& a, const Detection& b) { return a.u < b.u; });
   // A leaf crossing a stem cuts it into pieces above and below: pieces that overlap in x are one
@@ -312,7 +335,16 @@ std::vector<Detection> DetectStems(const cv::Mat& window_gray, const StemWidthOp
     }
     merged.push_back(std::move(d));
   }
-  return merged;
+  std::vector<Detection> kept;
+  for (auto& d : merged) {
+    int valid = 0;
+    for (const double w : d.wp) valid += !std::isnan(w);
+    if (valid < o.min_lines) continue;
+    cv::Mat target = (*hull_mask)(d.box);
+    cv::bitwise_or(target, d.hull, target);
+    kept.push_back(std::move(d));
+  }
+  return kept;
 }
 
 double MedianFlowX(const cv::Mat& flow, const Detection& d, double scale) {
@@ -366,7 +398,28 @@ struct Track {
   double velocity = 0;    // px per frame
   int last_frame = 0;
   std::vector<double> flow_mm, lidar_mm, x_m;
+  std::vector<double> frames, us, metres_per_frame, k;  // for the track-slope V_X
 };
+
+// Pixel velocity of a track: least-squares slope of u over frames, refitted without points more
+// than 3 px off (a leaf cutting the hull shifts its centroid).
+double TrackSlope(const Track& t) {
+  std::vector<bool> use(t.us.size(), true);
+  double b = std::nan("");
+  for (int pass = 0; pass < 2; ++pass) {
+    double sn = 0, sx = 0, sy = 0, sxx = 0, sxy = 0;
+    for (size_t i = 0; i < t.us.size(); ++i) {
+      if (!use[i]) continue;
+      sn += 1; sx += t.frames[i]; sy += t.us[i]; sxx += t.frames[i] * t.frames[i]; sxy += t.frames[i] * t.us[i];
+    }
+    const double det = sn * sxx - sx * sx;
+    if (sn < 3 || det <= 0) return b;
+    b = (sn * sxy - sx * sy) / det;
+    const double a = (sy - b * sx) / sn;
+    for (size_t i = 0; i < t.us.size(); ++i) use[i] = std::abs(t.us[i] - a - b * t.frames[i]) <= 3.0;
+  }
+  return b;
+}
 
 struct Stem {
   int id = 0;
@@ -463,6 +516,12 @@ void RunStemWidth(const StemWidthRequest& request) {
       s.id = static_cast<int>(stems.size()) + 1;
       s.frames = static_cast<int>(t.flow_mm.size());
       s.flow_mm = TrimmedMean(t.flow_mm, o.trim_fraction);
+      const double slope = TrackSlope(t);
+      if (o.flow_from_track && slope > o.min_flow_px) {
+        std::vector<double> widths;
+        for (size_t i = 0; i < t.k.size(); ++i) widths.push_back(1000 * t.k[i] * t.metres_per_frame[i] / slope * fx);
+        s.flow_mm = TrimmedMean(widths, o.trim_fraction);
+      }
       s.lidar_mm = TrimmedMean(t.lidar_mm, o.trim_fraction);
       s.x_m = TrimmedMean(t.x_m, o.trim_fraction);
       stems.push_back(s);
@@ -560,12 +619,13 @@ void RunStemWidth(const StemWidthRequest& request) {
         std::string why;
         if (!(vx > o.min_flow_px)) why = "no_flow";
         else if (std::abs(depth_flow - distance) > o.max_depth_disagreement * distance) why = "other_row";
-        const double w_flow = why.empty() ? 1000 * k * depth_flow * surface : std::nan("");
+        // The flow of the hull is the axis's (its median sits mid-stem), so no surface term here.
+        const double w_flow = why.empty() ? 1000 * k * depth_flow : std::nan("");
         const double w_lidar = why.empty() ? 1000 * k * distance * surface : std::nan("");
         int track = 0;
         if (why.empty()) {
           if (assigned[d] < 0) {
-            active.push_back(Track{next_track++, u, vx, n, {}, {}, {}});
+            active.push_back(Track{next_track++, u, vx, n, {}, {}, {}, {}, {}, {}, {}});
             used.push_back(true);
             assigned[d] = static_cast<int>(active.size()) - 1;
           }
@@ -574,6 +634,10 @@ void RunStemWidth(const StemWidthRequest& request) {
           tr.u = u;
           tr.last_frame = n;
           tr.flow_mm.push_back(w_flow);
+          tr.frames.push_back(n);
+          tr.us.push_back(u);
+          tr.metres_per_frame.push_back(*speed / cap.fps);
+          tr.k.push_back(k);
           tr.lidar_mm.push_back(w_lidar);
           // Along the row: the camera's travel plus the stem's offset from the optical axis. The
           // stem moves towards +u as the robot drives on, so it lies ahead by (cx - u) D / f.

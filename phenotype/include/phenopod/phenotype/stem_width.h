@@ -23,7 +23,8 @@ struct StemWidthOptions {
   double canny_low = 40, canny_high = 120;
   int dilate_width = 25, dilate_height = 3;  // the paper's 25x3 rectangle (width x height)
   int erode_size = 15;                        // the paper's 15x15
-  int min_area_px = 3000;                     // component size
+  int min_area_px = 3000;                     // component size (over the whole window height)
+  int bands = 3;                              // components are found per horizontal band
   double min_eccentricity = 0.8;
   double max_tilt_deg = 40;                   // orientation from vertical
   int lines = 8;                              // N horizontal lines
@@ -35,9 +36,12 @@ struct StemWidthOptions {
   // Farnebäck flow, computed on the window scaled by flow_scale.
   double flow_scale = 0.5;
   double flow_pyr_scale = 0.5;
-  int flow_levels = 2, flow_winsize = 9, flow_iterations = 2, flow_poly_n = 5;
-  double flow_poly_sigma = 1.1;
+  int flow_levels = 2, flow_winsize = 15, flow_iterations = 2, flow_poly_n = 5;
+  double flow_poly_sigma = 1.2;
   bool flow_full_frame = false;      // flow on the whole frame (the benchmark's baseline), not the window
+  // A stem's pixel velocity from the slope of its tracked centroid over all its frames instead of
+  // each frame's Farnebäck median (which the slow background drags ~10 % low on smooth stems).
+  bool flow_from_track = true;
   double min_flow_px = 0.5;          // px/frame; slower is no usable motion
   // LIDAR row-line fit (paper 3.2.2).
   double lidar_min_range_m = 0.25;   // nearer returns are leaves
