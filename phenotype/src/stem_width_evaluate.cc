@@ -79,13 +79,14 @@ StemWidthEvaluation EvaluateStemWidth(const fs::path& gt_dir, const fs::path& wo
   // Positions are relative to the camera at the first frame and come from integrated encoder
   // speed, which slips: map them onto the world by offset and scale, refined on matches.
   double offset = distance.front()[2], scale = 1;
+  std::vector<double> local(found.size(), 0.0);  // slip between spikes: a local correction
   auto match = [&](double tolerance) {
     for (auto& g : gt) g.matches = 0;
     std::vector<std::pair<double, std::pair<size_t, size_t>>> pairs;
     for (size_t f = 0; f < found.size(); ++f) {
       found[f].gt = -1;
       for (size_t g = 0; g < gt.size(); ++g) {
-        const double d = std::abs(offset + scale * found[f].x - gt[g].x);
+        const double d = std::abs(offset + scale * found[f].x + local[f] - gt[g].x);
         if (d < tolerance) pairs.push_back({d, {f, g}});
       }
     }
@@ -110,6 +111,23 @@ StemWidthEvaluation EvaluateStemWidth(const fs::path& gt_dir, const fs::path& wo
       offset = (sy - scale * sx) / n;
     }
   }
+  // Encoder slip spikes shift positions locally by a centimetre or two, more than the match
+  // tolerance: correct each detection by the median residual of the matches within 0.4 m.
+  for (int pass = 0; pass < 2; ++pass) {
+    match(pass == 0 ? 0.025 : 0.015);
+    std::vector<double> next(found.size(), 0.0);
+    for (size_t f = 0; f < found.size(); ++f) {
+      std::vector<double> r;
+      for (const auto& m : found)
+        if (m.gt >= 0 && std::abs(m.x - found[f].x) < 0.4)
+          r.push_back(gt[static_cast<size_t>(m.gt)].x - (offset + scale * m.x));
+      if (r.size() >= 3) {
+        std::nth_element(r.begin(), r.begin() + static_cast<long>(r.size() / 2), r.end());
+        next[f] = r[r.size() / 2];
+      }
+    }
+    local = next;
+  }
   match(0.015);
   // A detection left over next to a stem another detection already has is a double count.
   int doubles = 0, false_positives = 0;
@@ -117,7 +135,7 @@ StemWidthEvaluation EvaluateStemWidth(const fs::path& gt_dir, const fs::path& wo
     if (f.gt >= 0) continue;
     bool near_matched = false;
     for (const auto& g : gt)
-      if (g.matches > 0 && std::abs(offset + scale * f.x - g.x) < 0.02) near_matched = true;
+      if (g.matches > 0 && std::abs(offset + scale * f.x + local[static_cast<size_t>(&f - found.data())] - g.x) < 0.02) near_matched = true;
     (near_matched ? doubles : false_positives) += 1;
   }
   int visible = 0, visible_found = 0, found_all = 0;
