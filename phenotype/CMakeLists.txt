@@ -6,6 +6,8 @@ phenopod_add_library(phenopod_phenotype
     src/phenotype.cc
     src/plant.cc
     src/stem.cc
+    src/stem_width.cc
+    src/stem_width_evaluate.cc
     src/tables.cc
     src/traits.cc
   DEPENDS phenopod_core phenopod::pcl Ceres::ceres ${OpenCV_LIBS} OpenMP::OpenMP_CXX)

@@ -5,9 +5,16 @@
 #include "phenopod/core/logging.h"
 #include "phenopod/phenotype/evaluate.h"
 #include "phenopod/phenotype/phenotype.h"
+#include "phenopod/phenotype/stem_width.h"
+
+#include <cstring>
 
 int main(int argc, char** argv) {
   using namespace phenopod;
+  // Stem width from video is its own command (issue #10), dispatched before the stage's parser.
+  if (argc > 1 && std::strcmp(argv[1], "stem-width") == 0) return StemWidthMain(argc - 1, argv + 1);
+  if (argc > 1 && std::strcmp(argv[1], "stem-width-evaluate") == 0)
+    return StemWidthEvaluateMain(argc - 1, argv + 1);
   return RunTool("phenotype", [&](CLI::App& app) {
     app.description("WORK/segment/labels.ply -> phytomers, traits and tables in WORK/phenotype/ (FORMATS.md).");
     CommonOptions common;
