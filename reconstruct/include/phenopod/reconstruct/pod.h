@@ -23,7 +23,8 @@ struct PodOptions {
   // this many pixels (chosen by measuring accuracy against time: docs/reconstruct-pod.md).
   int max_image_size = 320;
   // Cameras that get a depth map, comma-separated rig names; "all" = every registered image.
-  std::string depth_cameras = "all";
+  // Default: the four centre cameras and the two verged end cameras (docs/reconstruct-pod.md).
+  std::string depth_cameras = "cam01,cam02,cam05,cam06,cam08,cam09";
   int sources = 4;  // source views per depth map, ranked by shared sparse points
   PatchMatchOptions mvs;
   FusionOptions fusion;
