@@ -75,3 +75,8 @@ set_tests_properties(workflow_slurm PROPERTIES LABELS slurm TIMEOUT 300 SKIP_RET
 add_test(NAME workflow_report
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/workflow/report.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
 set_tests_properties(workflow_report PROPERTIES LABELS workflow TIMEOUT 180 SKIP_RETURN_CODE 77)
+
+# The pod sample end to end (COLMAP SfM, PatchMatch, fusion) with bounded figures, and bad input.
+add_test(NAME sample_pod_end_to_end
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/sample_pod.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
+set_tests_properties(sample_pod_end_to_end PROPERTIES TIMEOUT 900)

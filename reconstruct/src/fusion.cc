@@ -27,13 +27,6 @@ void FusionOptions::Check() const { CheckDeclared(*this); }
 
 namespace {
 
-struct FusedPoint {
-  Eigen::Vector3f position, normal;
-  float intensity;
-  int views;
-  float confidence;
-};
-
 struct VoxelKey {
   int64_t x, y, z;
   bool operator==(const VoxelKey& o) const { return x == o.x && y == o.y && z == o.z; }
@@ -65,7 +58,7 @@ PlyCloud FuseDepthMaps(const std::vector<MvsView>& views, const std::vector<Dept
 
   // Per map and row, the points it contributes; rows are independent, so this runs in parallel
   // and the output order does not depend on scheduling.
-  std::vector<std::vector<std::vector<FusedPoint>>> rows(with_map.size());
+  std::vector<std::vector<std::vector<FusedPointCloudRow>>> rows(with_map.size());
   std::vector<size_t> candidates(with_map.size(), 0);
   for (size_t m = 0; m < with_map.size(); ++m) {
     const int i = with_map[m];
@@ -115,7 +108,7 @@ PlyCloud FuseDepthMaps(const std::vector<MvsView>& views, const std::vector<Dept
           sum_i += views[static_cast<size_t>(j)].grey.at<float>(v, u);
         }
         if (agree < o.min_views) continue;
-        FusedPoint p;
+        FusedPointCloudRow p;
         p.position = sum_p / static_cast<float>(agree);
         p.normal = sum_n.normalized();
         p.intensity = sum_i / static_cast<float>(agree);
@@ -126,12 +119,20 @@ PlyCloud FuseDepthMaps(const std::vector<MvsView>& views, const std::vector<Dept
     });
     for (size_t c : row_candidates) candidates[m] += c;
   }
-  std::vector<FusedPoint> points;
+  std::vector<FusedPointCloudRow> points;
   for (size_t m = 0; m < rows.size(); ++m) {
     rep.candidates += candidates[m];
     for (auto& r : rows[m]) points.insert(points.end(), r.begin(), r.end());
   }
   rep.consistent = points.size();
+  return CleanFusedPoints(std::move(points), workspace, o, &rep);
+}
+
+PlyCloud CleanFusedPoints(std::vector<FusedPointCloudRow> points, const std::optional<Workspace>& workspace,
+                          const FusionOptions& o, FusionReport* report) {
+  FusionReport local;
+  FusionReport& rep = report ? *report : local;
+  if (rep.candidates == 0) rep.candidates = rep.consistent = points.size();
 
   // Every view that agrees on a surface point emits it once: merge on a fine voxel grid.
   if (o.voxel_m > 0) {
@@ -159,7 +160,7 @@ PlyCloud FuseDepthMaps(const std::vector<MvsView>& views, const std::vector<Dept
     });
     points.clear();
     for (const auto& [key, s] : sorted) {
-      FusedPoint p;
+      FusedPointCloudRow p;
       p.position = (s.p / s.count).cast<float>();
       p.normal = s.n.normalized().cast<float>();
       p.intensity = static_cast<float>(s.intensity / s.count);
@@ -172,7 +173,7 @@ PlyCloud FuseDepthMaps(const std::vector<MvsView>& views, const std::vector<Dept
   if (workspace) {
     const Eigen::Vector3f lo = workspace->min.cast<float>(), hi = workspace->max.cast<float>();
     points.erase(std::remove_if(points.begin(), points.end(),
-                                [&](const FusedPoint& p) { return (p.position.array() < lo.array()).any() || (p.position.array() > hi.array()).any(); }),
+                                [&](const FusedPointCloudRow& p) { return (p.position.array() < lo.array()).any() || (p.position.array() > hi.array()).any(); }),
                  points.end());
   }
   rep.after_workspace = points.size();
@@ -186,7 +187,7 @@ PlyCloud FuseDepthMaps(const std::vector<MvsView>& views, const std::vector<Dept
     sor.setStddevMulThresh(o.outlier_sigma);
     pcl::Indices kept;
     sor.filter(kept);
-    std::vector<FusedPoint> filtered;
+    std::vector<FusedPointCloudRow> filtered;
     filtered.reserve(kept.size());
     for (const auto k : kept) filtered.push_back(points[static_cast<size_t>(k)]);
     points.swap(filtered);

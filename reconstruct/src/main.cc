@@ -27,6 +27,12 @@ int main(int argc, char** argv) {
     evaluate->add_option("--in", eval_work, "work folder with a completed reconstruct stage")->required();
     evaluate->add_option("--gt", eval_gt, "the scan's gt/ folder")->required();
 
+    CLI::App* sgbm = app.add_subcommand("sgbm-baseline", "benchmark baseline: OpenCV StereoSGBM on the centre camera pair of each pod height, into WORK/reconstruct");
+    std::string sgbm_scan, sgbm_work;
+    sgbm->fallthrough();  // --set, --config, --force and --log-level after the subcommand too
+    sgbm->add_option("--scan", sgbm_scan, "pod scan folder")->required();
+    sgbm->add_option("--out", sgbm_work, "work folder")->required();
+
     app.parse(argc, argv);
     SetupLogging("reconstruct", ParseLogLevel(common.log_level));
     if (validate->parsed()) {
@@ -37,12 +43,13 @@ int main(int argc, char** argv) {
       std::cout << EvaluateReconstruction(eval_work, eval_gt).dump(2) << "\n";
       return 0;
     }
-    request.scan = scan;
-    request.work = work;
+    request.scan = sgbm->parsed() ? sgbm_scan : scan;
+    request.work = sgbm->parsed() ? sgbm_work : work;
     request.options = LoadOptions<ReconstructOptions>(common.config_file, common.sets);
     request.command_line = CommandLine(argc, argv);
     request.force = common.force;
-    RunReconstruct(request);
+    if (sgbm->parsed()) RunSgbmBaseline(request);
+    else RunReconstruct(request);
     return 0;
   });
 }

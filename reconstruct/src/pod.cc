@@ -124,7 +124,14 @@ void RunPod(const Scan& scan, StageRun& run, const PodOptions& o, const std::str
   std::vector<fs::path> files;
   for (const auto& c : scan.captures)
     for (const auto& [name, file] : c.images) files.push_back(file);
-  const fs::path image_root = CommonFolder(files);
+  // Image names relative to the scan folder when the images are inside it (as `reconstruct
+  // evaluate` expects), else relative to their common folder.
+  bool inside = true;
+  for (const auto& f : files) {
+    const auto rel = fs::relative(f, scan.folder);
+    inside = inside && !rel.empty() && *rel.begin() != "..";
+  }
+  const fs::path image_root = inside ? scan.folder : CommonFolder(files);
 
   // 1. SfM with the known rig.
   SfmResult sfm = CalibratedSfm(scan, image_root, run.Output("sfm"), colmap, o.sfm);
@@ -154,7 +161,9 @@ void RunPod(const Scan& scan, StageRun& run, const PodOptions& o, const std::str
     throw InputError(scan.file, "no arm height has two registered images (" + std::to_string(sfm.model.points.size()) +
                                     " points triangulated from " + std::to_string(sfm.verified_pairs) +
                                     " verified image pairs): the images do not overlap, or carry too little texture; nothing was reconstructed");
-  WriteSparseModelText(run.Output("sparse"), sfm.model);
+  // sparse/ holds the cameras the cloud was made with: the adjusted model, or the rig's poses
+  // with the points triangulated from them.
+  WriteSparseModelText(run.Output("sparse"), o.sfm.refine_poses ? sfm.model : sfm.rig_model);
 
   // 2. Views for MVS: undistorted, scaled, with a depth range from the sparse points.
   const auto t_views = std::chrono::steady_clock::now();

@@ -1,6 +1,7 @@
 #include "phenopod/reconstruct/reconstruct.h"
 
 #include <Eigen/Geometry>
+#include <chrono>
 #include <sstream>
 
 #include "phenopod/core/colmap_tool.h"
@@ -8,6 +9,7 @@
 #include "phenopod/core/logging.h"
 #include "phenopod/core/stage.h"
 #include "phenopod/reconstruct/colmap_model.h"
+#include "phenopod/reconstruct/sgbm_baseline.h"
 
 namespace phenopod {
 namespace fs = std::filesystem;
@@ -110,6 +112,34 @@ void RunReconstruct(const ReconstructRequest& request) {
   if (scan.kind == ScanKind::kPod) RunPod(scan, run, request.options.pod, request.options.colmap_binary);
   else if (scan.kind == ScanKind::kTurntable) RunTurntable(scan, run, request.options);
   else RunIngest(scan, run, request.options);
+}
+
+void RunSgbmBaseline(const ReconstructRequest& request) {
+  if (request.scan.empty()) throw UsageError("--scan is required");
+  if (request.work.empty()) throw UsageError("--out is required");
+  const Scan scan = LoadScan(request.scan);
+  if (scan.kind != ScanKind::kPod) throw UsageError("the SGBM baseline is for pod scans; " + scan.file.string() + " is " + ScanKindName(scan.kind));
+  CheckPodScan(scan);
+  StageSpec spec;
+  spec.name = "reconstruct";
+  spec.out_dir = request.work / "reconstruct";
+  spec.inputs = scan.ReferencedFiles();
+  spec.config = OptionsJson(request.options);
+  spec.config["sgbm_baseline"] = true;  // never mistaken for the real method's output
+  spec.command_line = request.command_line;
+  spec.force = request.force;
+  spec.outputs = {"cloud.ply"};
+  StageRun run(spec);
+  if (!run.Prepare()) return;
+  const auto start = std::chrono::steady_clock::now();
+  SgbmOptions options;
+  options.fusion = request.options.pod.fusion;
+  FusionReport report;
+  const PlyCloud cloud = SgbmBaseline(scan, options, &report);
+  if (cloud.empty()) throw InputError(scan.file, "StereoSGBM gave no points inside the workspace");
+  WritePly(run.Output("cloud.ply"), cloud);
+  run.Complete({{"method", "sgbm_baseline"}, {"pair", {options.left, options.right}}, {"points", cloud.size()},
+                {"seconds", std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count()}});
 }
 
 }  // namespace phenopod

@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <Eigen/Geometry>
+#include <Eigen/LU>
 #include <chrono>
 #include <cmath>
 #include <fcntl.h>
@@ -285,9 +286,16 @@ SfmResult CalibratedSfm(const Scan& scan, const fs::path& image_root, const fs::
   fs::create_directories(work / "adjusted");
   fs::create_directories(work / "adjusted_text");
   t = std::chrono::steady_clock::now();
-  RunLoggedCommand({colmap, "point_triangulator", "--database_path", db.string(), "--image_path", image_root.string(),
-                    "--input_path", (work / "known").string(), "--output_path", (work / "triangulated").string()},
-                   log);
+  try {
+    RunLoggedCommand({colmap, "point_triangulator", "--database_path", db.string(), "--image_path", image_root.string(),
+                      "--input_path", (work / "known").string(), "--output_path", (work / "triangulated").string()},
+                     log);
+  } catch (const InternalError& e) {
+    // COLMAP 3.8's point_triangulator aborts (a failed CHECK) when the verified matches give no
+    // track at all; with known poses and intrinsics that means the images share nothing.
+    throw InputError(scan.file, "COLMAP's point_triangulator found nothing to triangulate from " + std::to_string(result.verified_pairs) +
+                                    " weakly verified pair(s): the images do not overlap (or carry no texture); " + e.what());
+  }
   result.seconds["triangulation"] = Since(t);
   t = std::chrono::steady_clock::now();
   const fs::path ba_log = work / "bundle_adjuster.log";
@@ -302,6 +310,14 @@ SfmResult CalibratedSfm(const Scan& scan, const fs::path& image_root, const fs::
                     (work / "adjusted_text").string(), "--output_type", "TXT"},
                    log);
   result.model = ReadSparseModelText(work / "adjusted_text");
+  fs::create_directories(work / "triangulated_text");
+  RunLoggedCommand({colmap, "model_converter", "--input_path", (work / "triangulated").string(), "--output_path",
+                    (work / "triangulated_text").string(), "--output_type", "TXT"},
+                   log);
+  result.rig_model = ReadSparseModelText(work / "triangulated_text");
+  if (result.rig_model.points.empty())
+    throw InputError(scan.file, "no 3-D point could be triangulated from " + std::to_string(result.verified_pairs) +
+                                    " verified pair(s): the images do not overlap (or carry no texture)");
 
   for (auto& image : result.images) {
     const auto it = result.model.images.find(image.image_id);

@@ -38,6 +38,19 @@ struct FusionReport {
   size_t points = 0;           // after outlier removal
 };
 
+// One fused point before cleanup.
+struct FusedPointCloudRow {
+  Eigen::Vector3f position, normal;  // world frame
+  float intensity = 0;
+  int views = 1;
+  float confidence = 1;
+};
+
+// The cleanup shared by every dense method: voxel merge, workspace crop, statistical outlier
+// removal, and the cloud.ply columns.
+PlyCloud CleanFusedPoints(std::vector<FusedPointCloudRow> points, const std::optional<Workspace>& workspace,
+                          const FusionOptions& options, FusionReport* report);
+
 // `maps[k]` belongs to views[k]; an empty map (width 0) is skipped. Returns x y z nx ny nz
 // red green blue intensity views confidence, world frame.
 PlyCloud FuseDepthMaps(const std::vector<MvsView>& views, const std::vector<DepthNormalMap>& maps,

@@ -51,6 +51,10 @@ struct ReconstructRequest {
 // Runs the stage. Throws InputError for a bad scan, UsageError for a bad request.
 void RunReconstruct(const ReconstructRequest& request);
 
+// The StereoSGBM two-view baseline (sgbm_baseline.h) as a reconstruct stage in WORK, so
+// `reconstruct evaluate` scores it like the real method. For benchmarks.
+void RunSgbmBaseline(const ReconstructRequest& request);
+
 // One line describing a validated scan, as `reconstruct validate` prints it.
 std::string DescribeScan(const Scan& scan);
 

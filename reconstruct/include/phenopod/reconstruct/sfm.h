@@ -50,13 +50,14 @@ struct SfmImage {
   int triangulated = 0;
   bool registered = false;
   std::string reason;      // why not registered
-  double moved_mm = 0;     // refined vs nominal camera centre
+  double moved_mm = 0;     // refined vs nominal camera centre 
   double turned_deg = 0;   // refined vs nominal orientation
 };
 
 struct SfmResult {
   std::vector<SfmImage> images;
   SparseModel model;        // after bundle adjustment, ids as in the database
+  SparseModel rig_model;    // the rig's poses with the points triangulated from them
   std::map<std::string, double> seconds;  // per step
   size_t pairs = 0, verified_pairs = 0;
   double ba_initial_px = 0, ba_final_px = 0;
