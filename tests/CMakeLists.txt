@@ -53,6 +53,7 @@ phenopod_add_test(simulate_tests
 phenopod_add_test(reconstruct_tests
   SOURCES
     unit/colmap_model_test.cc
+    unit/patch_match_test.cc
     unit/turntable_test.cc
   DEPENDS phenopod_reconstruct phenopod_simulate)
 
@@ -117,3 +118,8 @@ set_tests_properties(stem_width_pass PROPERTIES TIMEOUT 300)
 add_test(NAME stem_width_bad_input
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/stem_width_bad_input.sh ${CMAKE_BINARY_DIR}/bin)
 set_tests_properties(stem_width_bad_input PROPERTIES TIMEOUT 300)
+
+# The pod sample end to end (COLMAP SfM, PatchMatch, fusion) with bounded figures, and bad input.
+add_test(NAME sample_pod_end_to_end
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/sample_pod.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
+set_tests_properties(sample_pod_end_to_end PROPERTIES TIMEOUT 900)
