@@ -3,8 +3,14 @@ reconstruct:
   colmap:
     binary: colmap
 segment:
+  # Stem/leaf segmentation (docs/segment.md). The model's feature layout must match features.*.
+  model: models/greenhouse.model
   features:
     k_normals: 15
+    k_fpfh: 125
+    global: whole
+  crf:
+    iterations: 5
 phenotype:
   nodes:
     radius_expansion: 0.25

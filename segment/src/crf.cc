@@ -158,14 +158,22 @@ std::vector<float> PermutohedralLattice::Filter(const std::vector<float>& in, in
   }
   for (int j = 0; j <= d_; ++j) {
     const int32_t* nb = &blur_neighbours_[static_cast<size_t>(j) * m * 2];
-    ParallelFor(static_cast<int>((m + 4095) / 4096), [&](int b) {
+    auto blur = [&](int b) {
       const size_t end = std::min(m, static_cast<size_t>(b + 1) * 4096);
       for (size_t i = static_cast<size_t>(b) * 4096; i < end; ++i) {
         const size_t a = static_cast<size_t>(nb[2 * i]), c2 = static_cast<size_t>(nb[2 * i + 1]);
         for (int c = 0; c < v; ++c)
           next[(i + 1) * v + c] = values[(i + 1) * v + c] + 0.5f * (values[a * v + c] + values[c2 * v + c]);
       }
-    });
+    };
+    const int blocks = static_cast<int>((m + 4095) / 4096);
+    // A parallel region per axis costs more than it saves on small lattices (and much more on a
+    // loaded machine, where OpenMP's barriers wait for descheduled threads).
+    if (blocks >= 16) {
+      ParallelFor(blocks, blur);
+    } else {
+      for (int b = 0; b < blocks; ++b) blur(b);
+    }
     values.swap(next);
     // Slot 0 is "no neighbour" and must stay zero.
     for (int c = 0; c < v; ++c) values[c] = 0.0f;

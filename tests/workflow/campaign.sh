@@ -24,10 +24,10 @@ echo "== (a) first run"
 run a.out camp --out R --cores 2
 check "exit 1 (stage failures)" '[ "$(cat a.out.rc)" = 1 ]'
 check "reconstruct ran for both" '[ "$(jobs_of reconstruct a.out)" = 2 ] && [ -f $RA ] && [ -f $RB ]'
-check "segment failed for both, in failures.csv with exit 1 and the error line" \
-  '[ "$(grep -c "^SIM-turntable-s[12],segment,1,segment: error: .*not implemented yet" R/failures.csv)" = 2 ]'
+check "segment ran, phenotype failed for both, in failures.csv with exit 1 and the error line" \
+  '[ -f R/scans/$A/segment/segment.json ] && [ "$(grep -c "^SIM-turntable-s[12],phenotype,1,phenotype: error: .*not implemented yet" R/failures.csv)" = 2 ]'
 check "failures.csv header" '[ "$(head -1 R/failures.csv)" = "scan,stage,exit_code,first_error_line,log_path" ]'
-check "stage logs in RESULTS/logs" '[ -s R/logs/$A.reconstruct.log ] && grep -q "not implemented" R/logs/$B.segment.log'
+check "stage logs in RESULTS/logs" '[ -s R/logs/$A.reconstruct.log ] && grep -q "not implemented" R/logs/$B.phenotype.log'
 check "header-only plants.csv with FORMATS.md columns" \
   '[ "$(cat R/plants.csv)" = "scan_id,plot,plant,date,crop,environment,plant_height_cm,stem_diameter_mean_mm,stem_diameter_base_mm,node_count,leaf_count,leaf_area_total_cm2,internode_length_mean_cm,points,status,warnings" ]'
 check "header-only phytomers.csv with FORMATS.md columns" \
@@ -40,7 +40,7 @@ sleep 1.1
 run b.out camp --out R --cores 2
 check "no reconstruct job" '[ "$(jobs_of reconstruct b.out)" = 0 ]'
 check "reconstruct markers untouched" '[ "$(mtime $RA)" = "$ma" ] && [ "$(mtime $RB)" = "$mb" ]'
-check "failed segment retried for both" '[ "$(jobs_of segment b.out)" = 2 ] && [ "$(grep -c ",segment,1," R/failures.csv)" = 2 ]'
+check "failed phenotype retried for both, complete segment not" '[ "$(jobs_of phenotype b.out)" = 2 ] && [ "$(jobs_of segment b.out)" = 0 ] && [ "$(grep -c ",phenotype,1," R/failures.csv)" = 2 ]'
 
 echo "== (b2) rebuilt binary, same bytes: the stage says up to date, Snakemake does not loop"
 mkdir bin2; for t in reconstruct segment phenotype simulate; do cp -p "$BIN/$t" bin2/; done
@@ -55,11 +55,11 @@ printf 'reconstruct:\n  turntable:\n    icp_iterations: 30\n' > c1.yaml
 run c1.out camp --out R --config c1.yaml --cores 2
 check "reconstruct setting reruns reconstruct of both" '[ "$(jobs_of reconstruct c1.out)" = 2 ]'
 check "marker records the new setting" 'grep -q "\"icp_iterations\": *30" $RA'
-printf 'reconstruct:\n  turntable:\n    icp_iterations: 30\nsegment:\n  features:\n    k_normals: 20\n' > c2.yaml
+printf 'reconstruct:\n  turntable:\n    icp_iterations: 30\nsegment:\n  crf:\n    iterations: 4\n' > c2.yaml
 ma=$(mtime $RA); mb=$(mtime $RB)
 run c2dry.out camp --out R --config c2.yaml --dry-run
 check "dry run: segment, not reconstruct; new segment config written" \
-  '[ "$(grep -c "would run segment" c2dry.out)" = 2 ] && ! grep -q "would run reconstruct" c2dry.out && grep -q "k_normals: 20" R/.workflow/segment.yaml'
+  '[ "$(grep -c "would run segment" c2dry.out)" = 2 ] && ! grep -q "would run reconstruct" c2dry.out && grep -q "iterations: 4" R/.workflow/segment.yaml'
 run c2.out camp --out R --config c2.yaml --cores 2
 check "segment setting reruns segment only" '[ "$(jobs_of reconstruct c2.out)" = 0 ] && [ "$(jobs_of segment c2.out)" = 2 ]'
 check "reconstruct markers untouched" '[ "$(mtime $RA)" = "$ma" ] && [ "$(mtime $RB)" = "$mb" ]'
@@ -69,7 +69,7 @@ tiny 3 camp/c
 run d.out camp --out R --config c2.yaml --cores 2
 check "reconstruct runs only for the new scan" \
   '[ "$(jobs_of reconstruct d.out)" = 1 ] && grep -q "^\[job\] reconstruct SIM-turntable-s3: ok" d.out'
-check "three failures" '[ "$(grep -c ",segment,1," R/failures.csv)" = 3 ]'
+check "three failures" '[ "$(grep -c ",phenotype,1," R/failures.csv)" = 3 ]'
 
 echo "== (e) SIGKILL in the middle of reconstruct"
 "$BIN/simulate" turntable --seed 9 --out big/k > /dev/null 2>&1   # default 640x480, a few seconds
@@ -120,7 +120,7 @@ check "stem_video reported as skipped" 'grep -q "skipped video-1" f.out'
 check "nothing ran" '[ ! -e R3/scans ]'
 ma=$(mtime $RA)
 run f2.out camp --out R --config c2.yaml --dry-run
-check "dry run on R runs nothing" '[ "$(mtime $RA)" = "$ma" ] && [ "$(grep -c "would run segment" f2.out)" = 3 ] && ! grep -q "^\[job\]" f2.out'
+check "dry run on R runs nothing" '[ "$(mtime $RA)" = "$ma" ] && [ "$(grep -c "would run phenotype" f2.out)" = 3 ] && ! grep -q "^\[job\]" f2.out'
 
 if [ $fails -ne 0 ]; then
   echo "$fails check(s) failed; outputs:"; for f in *.out; do echo "--- $f"; cat "$f"; done

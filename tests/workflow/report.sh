@@ -103,7 +103,7 @@ done
 count() { grep -o "$1" "$2" | wc -l; }
 check "runner: 2 plants, data-plant-count=2" \
   'grep -q "data-plant-count=\"2\"" runner.dom && [ "$(count "class=\"plant\" data-scan" runner.dom)" = 2 ]'
-check "runner: 2 failures rows (segment not implemented), data-failure-count=2" \
+check "runner: 2 failures rows (phenotype not implemented), data-failure-count=2" \
   'grep -q "data-failure-count=\"2\"" runner.dom && [ "$(count "<tr class=\"failure\"" runner.dom)" = 2 ] && [ "$(count "not implemented yet" runner.dom)" -ge 2 ]'
 check "hand: 3 plants (2 scans + 1 plants.csv-only row)" \
   'grep -q "data-plant-count=\"3\"" hand.dom && [ "$(count "class=\"plant\" data-scan" hand.dom)" = 3 ]'
