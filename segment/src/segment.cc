@@ -377,8 +377,14 @@ fs::path ResolveModelPath(const std::string& model, const fs::path& work) {
     try {
       const fs::path marker = StageMarkerPath(work / "reconstruct", "reconstruct");
       const Json doc = ReadJsonFile(marker);
-      if (doc.contains("inputs") && doc["inputs"].is_object()) {
-        for (const auto& [key, value] : doc["inputs"].items()) {
+      // The marker's fingerprint lists the stage's inputs relative to its folder (docs/artefacts.md).
+      const Json* inputs = nullptr;
+      if (doc.contains("fingerprint") && doc["fingerprint"].is_object() && doc["fingerprint"].contains("inputs"))
+        inputs = &doc["fingerprint"]["inputs"];
+      else if (doc.contains("inputs"))
+        inputs = &doc["inputs"];
+      if (inputs != nullptr && inputs->is_object()) {
+        for (const auto& [key, value] : inputs->items()) {
           if (fs::path(key).filename() != "scan.json") continue;
           const fs::path scan_json = (marker.parent_path() / key).lexically_normal();
           const Json scan = ReadJsonFile(scan_json);

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <mutex>
 #include <numeric>
 #include <sstream>
 
@@ -21,6 +22,14 @@ constexpr const char* kModelFormat = "phenopod.segment_model";
 constexpr int kModelVersion = 1;
 
 void Quiet(const char*) {}
+
+// libsvm's svm_save_model and svm_load_model switch the process locale with setlocale() and
+// free the saved name afterwards; two threads doing so at once corrupt the heap (seen as a
+// double free in the parallel grid search). Every save and load holds this lock.
+std::mutex& LibsvmIoMutex() {
+  static std::mutex m;
+  return m;
+}
 
 // libsvm reads and writes models only through file names; these round trips go through a
 // private temporary file.
@@ -57,6 +66,7 @@ svm_model* ModelFromText(const std::string& text) {
     out << text;
     if (!out) throw InternalError("cannot write " + tmp.path().string());
   }
+  std::lock_guard<std::mutex> lock(LibsvmIoMutex());
   return svm_load_model(tmp.path().c_str());
 }
 
@@ -161,7 +171,11 @@ SvmModel SvmModel::TrainScaled(const FeatureMatrix& x, const std::vector<bool>& 
   svm_model* trained = svm_train(&problem, &p);
   // The trained model points into `nodes`; its saved text form owns its data, so keep that.
   TempFile tmp;
-  const int rc = svm_save_model(tmp.path().c_str(), trained);
+  int rc;
+  {
+    std::lock_guard<std::mutex> lock(LibsvmIoMutex());
+    rc = svm_save_model(tmp.path().c_str(), trained);
+  }
   svm_free_and_destroy_model(&trained);
   if (rc != 0) throw InternalError("libsvm could not save a model to " + tmp.path().string());
   m.model_text_ = ReadText(tmp.path());

@@ -53,9 +53,6 @@ if mode == "nonormals": cols = ["x", "y", "z"]
 rows = np.stack([d[c].astype(np.float64) for c in cols], axis=1)
 if mode == "nan": rows[::100, 0] = np.nan
 if mode == "empty": rows = rows[:0]
-if mode == "leafonly":  # a flat disc: no stem anywhere
-    r = np.random.default_rng(1); a = r.uniform(0, 2*np.pi, 20000); rad = 0.15*np.sqrt(r.uniform(0, 1, 20000))
-    rows = np.stack([rad*np.cos(a), rad*np.sin(a), np.full(20000, 0.3), np.zeros(20000), np.zeros(20000), np.ones(20000)], 1)
 with open(out, "w") as o:
     o.write("ply\nformat ascii 1.0\nelement vertex %d\n" % len(rows))
     for c in cols: o.write("property float %s\n" % c)
@@ -92,8 +89,10 @@ if [ $rc -eq 3 ] && grep -q "k=125" "$WORK/layout.err" && grep -q "k=60" "$WORK/
 if [ $rc -eq 3 ] && grep -q "/nonexistent/x.model" "$WORK/missing.err" && grep -q "does not exist" "$WORK/missing.err"; then
   ok "missing model file: exit 3, clear message"; else bad "missing model: exit $rc: $(cat "$WORK/missing.err")"; fi
 
-variant leafonly leafonly
-"$BIN/segment" --in "$WORK/leafonly" 2> "$WORK/leafonly.err"; rc=$?
-if [ $rc -eq 0 ] && grep -q "warn_min_stem_points" "$WORK/leafonly.err"; then
-  ok "too few stem points: warned"; else bad "too few stem points: exit $rc: $(cat "$WORK/leafonly.err")"; fi
+# Training on a labelled cloud with fewer stem points than the sampler wants (the sample's own
+# ground truth: under 1000 stem points): uses what there is and warns.
+"$BIN/segment" train --labelled "$SCENE/gt/points.ply" --model "$WORK/t.model" --gamma 0.3 --cost 10 \
+  --report "$WORK/t.json" 2> "$WORK/train.err" > /dev/null; rc=$?
+if [ $rc -eq 0 ] && grep -q "fewer than the 1000 per class wanted" "$WORK/train.err" && [ -s "$WORK/t.model" ]; then
+  ok "too few stem points for the sampler: used what there is, warned"; else bad "too few stem points: exit $rc: $(cat "$WORK/train.err")"; fi
 exit $fail
