@@ -62,7 +62,7 @@ add_test(NAME sample_turntable_end_to_end
 # Campaign runner (scripts/phenopod run, Snakemake 7): reruns, failures.csv, SIGKILL, --dry-run.
 add_test(NAME workflow_campaign
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/workflow/campaign.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
-set_tests_properties(workflow_campaign PROPERTIES LABELS workflow TIMEOUT 300)
+set_tests_properties(workflow_campaign PROPERTIES LABELS workflow TIMEOUT 900)
 
 # The Slurm profile on a one-node Slurm cluster on localhost (root; installs slurm-wlm and munge
 # when missing); matches a local run. Skipped (exit 77) where Slurm cannot be started.

@@ -430,7 +430,11 @@ void RunSegment(const SegmentRequest& request) {
   const SegmentOptions& o = request.options;
   RequireCompleteStage(request.work, "reconstruct");
   const fs::path cloud_path = request.work / "reconstruct" / "cloud.ply";
+  // Inputs are checked before anything else is said or done: the cloud, then the model.
+  PlyReadReport report;
+  PlyCloud cloud = ReadPly(cloud_path, {.non_finite = NonFinitePolicy::kDrop}, &report);
   const fs::path model_path = ResolveModelPath(o.model, request.work);
+  const SvmModel model = SvmModel::Load(model_path, o.Layout());
   Json config = OptionsJson(o);
   StageRun run({.name = "segment",
                 .out_dir = request.work / "segment",
@@ -441,9 +445,6 @@ void RunSegment(const SegmentRequest& request) {
                 .force = request.force});
   if (!run.Prepare()) return;
   const auto t0 = Clock::now();
-  const SvmModel model = SvmModel::Load(model_path, o.Layout());
-  PlyReadReport report;
-  PlyCloud cloud = ReadPly(cloud_path, {.non_finite = NonFinitePolicy::kDrop}, &report);
   if (report.non_finite_dropped)
     spdlog::warn("{}: dropped {} points with non-finite coordinates", cloud_path.string(), report.non_finite_dropped);
   spdlog::info("{}: {} points; model {} ({} support vectors)", cloud_path.string(), cloud.size(),

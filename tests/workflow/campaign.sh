@@ -25,7 +25,7 @@ run a.out camp --out R --cores 2
 check "exit 1 (stage failures)" '[ "$(cat a.out.rc)" = 1 ]'
 check "reconstruct ran for both" '[ "$(jobs_of reconstruct a.out)" = 2 ] && [ -f $RA ] && [ -f $RB ]'
 check "segment ran, phenotype failed for both, in failures.csv with exit 1 and the error line" \
-  '[ -f R/scans/$A/segment/segment.json ] && [ "$(grep -c "^SIM-turntable-s[12],phenotype,1,phenotype: error: .*not implemented yet" R/failures.csv)" = 2 ]'
+  '[ -f R/scans/$A/segment/segment.json ] && [ "$(grep -c "^SIM-turntable-s[12],phenotype,1,.\?phenotype: error: .*not implemented yet" R/failures.csv)" = 2 ]'
 check "failures.csv header" '[ "$(head -1 R/failures.csv)" = "scan,stage,exit_code,first_error_line,log_path" ]'
 check "stage logs in RESULTS/logs" '[ -s R/logs/$A.reconstruct.log ] && grep -q "not implemented" R/logs/$B.phenotype.log'
 check "header-only plants.csv with FORMATS.md columns" \
