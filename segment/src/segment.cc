@@ -377,8 +377,14 @@ fs::path ResolveModelPath(const std::string& model, const fs::path& work) {
     try {
       const fs::path marker = StageMarkerPath(work / "reconstruct", "reconstruct");
       const Json doc = ReadJsonFile(marker);
-      if (doc.contains("inputs") && doc["inputs"].is_object()) {
-        for (const auto& [key, value] : doc["inputs"].items()) {
+      // The marker's fingerprint lists the stage's inputs relative to its folder (docs/artefacts.md).
+      const Json* inputs = nullptr;
+      if (doc.contains("fingerprint") && doc["fingerprint"].is_object() && doc["fingerprint"].contains("inputs"))
+        inputs = &doc["fingerprint"]["inputs"];
+      else if (doc.contains("inputs"))
+        inputs = &doc["inputs"];
+      if (inputs != nullptr && inputs->is_object()) {
+        for (const auto& [key, value] : inputs->items()) {
           if (fs::path(key).filename() != "scan.json") continue;
           const fs::path scan_json = (marker.parent_path() / key).lexically_normal();
           const Json scan = ReadJsonFile(scan_json);
@@ -424,7 +430,11 @@ void RunSegment(const SegmentRequest& request) {
   const SegmentOptions& o = request.options;
   RequireCompleteStage(request.work, "reconstruct");
   const fs::path cloud_path = request.work / "reconstruct" / "cloud.ply";
+  // Inputs are checked before anything else is said or done: the cloud, then the model.
+  PlyReadReport report;
+  PlyCloud cloud = ReadPly(cloud_path, {.non_finite = NonFinitePolicy::kDrop}, &report);
   const fs::path model_path = ResolveModelPath(o.model, request.work);
+  const SvmModel model = SvmModel::Load(model_path, o.Layout());
   Json config = OptionsJson(o);
   StageRun run({.name = "segment",
                 .out_dir = request.work / "segment",
@@ -435,9 +445,6 @@ void RunSegment(const SegmentRequest& request) {
                 .force = request.force});
   if (!run.Prepare()) return;
   const auto t0 = Clock::now();
-  const SvmModel model = SvmModel::Load(model_path, o.Layout());
-  PlyReadReport report;
-  PlyCloud cloud = ReadPly(cloud_path, {.non_finite = NonFinitePolicy::kDrop}, &report);
   if (report.non_finite_dropped)
     spdlog::warn("{}: dropped {} points with non-finite coordinates", cloud_path.string(), report.non_finite_dropped);
   spdlog::info("{}: {} points; model {} ({} support vectors)", cloud_path.string(), cloud.size(),
