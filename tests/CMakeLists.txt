@@ -74,3 +74,16 @@ set_tests_properties(workflow_slurm PROPERTIES LABELS slurm TIMEOUT 300 SKIP_RET
 add_test(NAME workflow_report
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/workflow/report.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
 set_tests_properties(workflow_report PROPERTIES LABELS workflow TIMEOUT 180 SKIP_RETURN_CODE 77)
+
+phenopod_add_test(phenotype_tests
+  SOURCES
+    unit/phenotype_stem_test.cc
+    unit/phenotype_leaf_test.cc
+    unit/phenotype_tables_test.cc
+  DEPENDS phenopod_phenotype)
+
+# phenotype end to end on ground-truth labels of a simulated turntable scan: tables, rerun,
+# evaluate, no-stem and corrupt inputs.
+add_test(NAME phenotype_end_to_end
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/phenotype_end_to_end.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
+set_tests_properties(phenotype_end_to_end PROPERTIES TIMEOUT 300)

@@ -44,11 +44,12 @@ LeafRegions GrowLeaves(const StemModel& stem, const std::vector<Node>& nodes, co
       ++region_count;
     }
 
-  // The young whorl: leaf-labelled, inside the expanded cylinder continued above the stem top.
-  // It is not a blade and must not feed the top leaf's region.
+  // The young whorl: leaf-labelled rolled leaves on the axis continued above the stem top, inside
+  // the stem's radius (a blade leaves from the stem surface outwards, so it never is). It is not
+  // a blade and must not feed the top leaf's region.
   if (!stem.empty()) {
     const Eigen::Vector3d top = stem.CentreAt(stem.top_z), t = stem.TangentAt(stem.top_z);
-    const double limit = std::max((1 + o.node_radius_expansion) * stem.radius.back(), stem.radius.back() + o.node_min_shell_m);
+    const double limit = 0.95 * stem.radius.back();
     for (size_t i : leaf) {
       if (seed_of[i] >= 0) continue;
       const Eigen::Vector3d v = pts.position[i] - top;

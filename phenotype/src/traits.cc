@@ -71,9 +71,21 @@ std::vector<Eigen::Vector3d> BandCentroids(const std::vector<Eigen::Vector3d>& p
     b.first += points[i];
     ++b.second;
   }
+  // Trailing bands much sparser than the blade's middle are its tip, or one corner of a blunt
+  // end; their centroids would bend the curve sideways. The tip extension below recovers them.
+  std::vector<int> counts;
+  for (const auto& [index, b] : bins) counts.push_back(b.second);
+  std::vector<int> sorted = counts;
+  std::nth_element(sorted.begin(), sorted.begin() + static_cast<long>(sorted.size() / 2), sorted.end());
+  const int median = sorted.empty() ? 0 : sorted[sorted.size() / 2];
+  size_t end = counts.size();
+  while (end > 1 && counts[end - 1] < 0.3 * median) --end;
   std::vector<Eigen::Vector3d> out;
-  for (const auto& [index, b] : bins)
+  size_t k = 0;
+  for (const auto& [index, b] : bins) {
+    if (k++ >= end) break;
     if (b.second >= 2) out.push_back(b.first / b.second);
+  }
   return out;
 }
 
@@ -200,11 +212,23 @@ LeafTraits MeasureLeaf(const std::vector<Eigen::Vector3d>& points, const std::ve
   // wander across it, and the projection onto such a curve folds.
   const double band = std::clamp(rough_length / 25.0, 0.008, 0.02);
 
+  // The tip: the curve continues along its last direction as far as the blade reaches. For a
+  // pointed sorghum blade that is the farthest point; for a blunt one it stays on the midrib
+  // instead of running to a corner.
   auto assemble = [&](const std::vector<Eigen::Vector3d>& centroids) {
     std::vector<Eigen::Vector3d> poly{collar};
     for (const auto& c : centroids) poly.push_back(c);
-    if ((tip - poly.back()).norm() > 1e-6) poly.push_back(tip);
-    return Smooth(Smooth(poly));
+    if (poly.size() < 3) {
+      if ((tip - poly.back()).norm() > 1e-6) poly.push_back(tip);
+      return poly;
+    }
+    poly = Smooth(Smooth(poly));
+    const Eigen::Vector3d last = poly.back();
+    const Eigen::Vector3d d = (last - poly[poly.size() - 2]).normalized();
+    double reach = 0;
+    for (const auto& p : points) reach = std::max(reach, (p - last).dot(d));
+    if (reach > 1e-6) poly.push_back(last + reach * d);
+    return poly;
   };
   std::vector<Eigen::Vector3d> poly = assemble(BandCentroids(points, geodesic, band));
   std::vector<Projection> proj(points.size());

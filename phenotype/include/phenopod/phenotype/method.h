@@ -64,13 +64,13 @@ std::optional<double> StemDiameterAt(const StemModel& stem, const PlantPoints& p
                                      double half, const PhenotypeOptions& options);
 
 struct NodeLeaf {
-  Eigen::Vector3d direction;    // unit, perpendicular to the axis, towards the blade
+  Eigen::Vector3d direction = Eigen::Vector3d::UnitX();  // unit, perpendicular to the axis, towards the blade
   std::vector<size_t> seeds;    // junction points (indices into PlantPoints) of this blade
 };
 
 struct Node {
   double z = 0;                 // height of the collar on the centre line
-  Eigen::Vector3d position;     // on the centre line
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();  // on the centre line
   std::vector<NodeLeaf> leaves; // usually one; two when two blades leave one node
   int junction_points = 0;
 };
@@ -111,7 +111,7 @@ struct Phytomer {
   int region = -1;                      // index into the flattened leaves
   std::optional<double> node_height_m, internode_length_m, stem_diameter_m;
   std::optional<LeafTraits> leaf;
-  Eigen::Vector3d node_position, collar;
+  Eigen::Vector3d node_position = Eigen::Vector3d::Zero(), collar = Eigen::Vector3d::Zero();
 };
 
 struct PlantResult {
