@@ -50,10 +50,36 @@ std::vector<std::vector<size_t>> Components(const std::vector<Eigen::Vector3d>& 
   return out;
 }
 
+// Median distance to the nearest neighbour over a subsample of the points.
+double MedianSpacing(const std::vector<Eigen::Vector3d>& pts) {
+  if (pts.size() < 2) return 0;
+  pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
+  for (const auto& p : pts)
+    cloud->push_back(pcl::PointXYZ(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z())));
+  pcl::KdTreeFLANN<pcl::PointXYZ> tree;
+  tree.setInputCloud(cloud);
+  std::vector<double> d;
+  std::vector<int> ids(2);
+  std::vector<float> d2(2);
+  const size_t step = std::max<size_t>(1, pts.size() / 2000);
+  for (size_t i = 0; i < pts.size(); i += step)
+    if (tree.nearestKSearch((*cloud)[i], 2, ids, d2) == 2) d.push_back(std::sqrt(d2[1]));
+  if (d.empty()) return 0;
+  std::nth_element(d.begin(), d.begin() + static_cast<long>(d.size() / 2), d.end());
+  return d[d.size() / 2];
+}
+
 }  // namespace
 
-PlantResult MeasurePlant(const PlantPoints& pts, const PhenotypeOptions& o, const std::string& source) {
+PlantResult MeasurePlant(const PlantPoints& pts, const PhenotypeOptions& options, const std::string& source) {
   PlantResult r;
+  // Sparse clouds: the junction shell, the region graph's longest edge and the node gap must
+  // hold a few samples, whatever the configured floor.
+  r.spacing_m = MedianSpacing(pts.position);
+  PhenotypeOptions o = options;
+  o.node_min_shell_m = std::max(o.node_min_shell_m, 2.5 * r.spacing_m);
+  o.leaf_max_edge_m = std::max(o.leaf_max_edge_m, 4.0 * r.spacing_m);
+  o.node_gap_m = std::max(o.node_gap_m, 2.0 * r.spacing_m);
   r.stem = FitStem(pts, o, source);
   for (const auto& w : r.stem.warnings) r.warnings.push_back(w);
   r.nodes = FindNodes(r.stem, pts, o);
@@ -224,6 +250,7 @@ Json PlantResult::ToJson() const {
           {"unreached_leaf_points", regions.unreached},
           {"unreached_leaf_area_m2", unreached_leaf_area_m2},
           {"whorl_points", whorl},
+          {"point_spacing_m", spacing_m},
           {"stem",
            {{"base_z_m", stem.base_z},
             {"top_z_m", stem.top_z},

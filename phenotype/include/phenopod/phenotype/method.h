@@ -124,6 +124,7 @@ struct PlantResult {
   double leaf_area_total_m2 = 0;
   double unreached_leaf_area_m2 = 0;
   int node_count = 0, leaf_count = 0;
+  double spacing_m = 0;                 // median nearest-neighbour distance of the plant points
   std::string status = "ok";
   std::vector<std::string> warnings;
   std::vector<int> point_phytomer;      // per plant point
