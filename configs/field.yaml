@@ -7,8 +7,19 @@ segment:
   features:
     k_normals: 15
 phenotype:
+  # Field pod clouds (MVS): thick, bent stems up to 2.8 cm; both radius limits must be set.
+  stem:
+    radius_min_m: 0.002
+    radius_max_m: 0.03
+    ransac_iterations: 2000
+    axis_prior_deg: 30
+    segment_length_m: 0.08
   nodes:
     radius_expansion: 0.25
+    min_shell_m: 0.005
+  leaves:
+    normal_angle_deg: 30
+    curvature_max: 0.1
 simulate:
   # Field sorghum at mid-season; `simulate --preset field` starts from this section.
   plant:

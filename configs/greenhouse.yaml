@@ -6,8 +6,19 @@ segment:
   features:
     k_normals: 15
 phenotype:
+  # Greenhouse turntable clouds: thinner stems, dense fused RGB-D points.
+  stem:
+    radius_min_m: 0.002
+    radius_max_m: 0.02
+    ransac_iterations: 2000
+    axis_prior_deg: 30
+    segment_length_m: 0.08
   nodes:
     radius_expansion: 0.25
+    min_shell_m: 0.005
+  leaves:
+    normal_angle_deg: 30
+    curvature_max: 0.1
 simulate:
   # Young potted sorghum on a turntable; `simulate --preset greenhouse` starts from this section.
   plant:

@@ -107,7 +107,8 @@ void RunPhenotype(const PhenotypeRequest& request) {
                 {"node_count", result.node_count},
                 {"leaf_count", result.leaf_count},
                 {"unreached_leaf_points", result.regions.unreached},
-                {"method_seconds", seconds}});
+                {"method_seconds", seconds},
+                {"step_seconds", result.seconds}});
 }
 
 }  // namespace phenopod

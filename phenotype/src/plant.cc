@@ -4,6 +4,7 @@
 #include <pcl/point_types.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <numeric>
 
@@ -73,6 +74,13 @@ double MedianSpacing(const std::vector<Eigen::Vector3d>& pts) {
 
 PlantResult MeasurePlant(const PlantPoints& pts, const PhenotypeOptions& options, const std::string& source) {
   PlantResult r;
+  using Clock = std::chrono::steady_clock;
+  auto t0 = Clock::now();
+  auto lap = [&](const char* what) {
+    const auto now = Clock::now();
+    r.seconds[what] = std::chrono::duration<double>(now - t0).count();
+    t0 = now;
+  };
   // Sparse clouds: the junction shell, the region graph's longest edge and the node gap must
   // hold a few samples, whatever the configured floor.
   r.spacing_m = MedianSpacing(pts.position);
@@ -80,10 +88,14 @@ PlantResult MeasurePlant(const PlantPoints& pts, const PhenotypeOptions& options
   o.node_min_shell_m = std::max(o.node_min_shell_m, 2.5 * r.spacing_m);
   o.leaf_max_edge_m = std::max(o.leaf_max_edge_m, 4.0 * r.spacing_m);
   o.node_gap_m = std::max(o.node_gap_m, 2.0 * r.spacing_m);
+  lap("spacing");
   r.stem = FitStem(pts, o, source);
+  lap("stem");
   for (const auto& w : r.stem.warnings) r.warnings.push_back(w);
   r.nodes = FindNodes(r.stem, pts, o);
+  lap("nodes");
   r.regions = GrowLeaves(r.stem, r.nodes, pts, o);
+  lap("leaves");
   r.node_count = static_cast<int>(r.nodes.size());
   if (r.nodes.empty()) r.warnings.push_back("no nodes: no leaf points meet the stem cylinder");
 
@@ -129,6 +141,7 @@ PlantResult MeasurePlant(const PlantPoints& pts, const PhenotypeOptions& options
   }
   for (size_t i = 0; i < r.phytomers.size(); ++i) r.phytomers[i].index = static_cast<int>(i) + 1;
 
+  lap("traits");
   // Unreached leaf points: blades whose collar no node saw. They count in the leaf area.
   std::vector<Eigen::Vector3d> unreached;
   for (size_t i = 0; i < pts.position.size(); ++i)
@@ -144,6 +157,7 @@ PlantResult MeasurePlant(const PlantPoints& pts, const PhenotypeOptions& options
     r.warnings.push_back(std::to_string(unreached.size()) + " leaf point(s) reached from no node (occluded collar?), " +
                          "counted in the leaf area");
 
+  lap("unreached");
   // Plant traits.
   double height = -1e300;
   for (size_t i = 0; i < pts.position.size(); ++i) height = std::max(height, pts.position[i].z());
@@ -251,6 +265,7 @@ Json PlantResult::ToJson() const {
           {"unreached_leaf_area_m2", unreached_leaf_area_m2},
           {"whorl_points", whorl},
           {"point_spacing_m", spacing_m},
+          {"seconds", seconds},
           {"stem",
            {{"base_z_m", stem.base_z},
             {"top_z_m", stem.top_z},

@@ -174,13 +174,20 @@ void EstimateNormalsAndCurvature(PlantPoints& points, int k, bool have_normals) 
   cloud->reserve(n);
   for (const auto& p : points.position)
     cloud->push_back(pcl::PointXYZ(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z())));
+  // With normals given, only the leaf points need the PCA (their curvature drives Algorithm 1).
+  pcl::IndicesPtr which(new std::vector<int>);
+  for (size_t i = 0; i < n; ++i)
+    if (!have_normals || points.label[i] == LabelValue(Label::kLeaf)) which->push_back(static_cast<int>(i));
+  if (which->size() < 3) return;
   pcl::NormalEstimationOMP<pcl::PointXYZ, pcl::Normal> ne;
   ne.setInputCloud(cloud);
+  ne.setIndices(which);
   ne.setKSearch(std::min<int>(k, static_cast<int>(n)));
   pcl::PointCloud<pcl::Normal> normals;
   ne.compute(normals);
-  for (size_t i = 0; i < n; ++i) {
-    const auto& pn = normals[i];
+  for (size_t w = 0; w < which->size(); ++w) {
+    const size_t i = static_cast<size_t>((*which)[w]);
+    const auto& pn = normals[w];
     if (!std::isfinite(pn.normal_x) || !std::isfinite(pn.curvature)) continue;
     points.curvature[i] = pn.curvature;
     if (!have_normals) points.normal[i] = Eigen::Vector3d(pn.normal_x, pn.normal_y, pn.normal_z).normalized();

@@ -2,6 +2,7 @@
 // The phenotype method as library functions that tests call directly: stem, nodes, leaves,
 // traits. Units are SI (metres, radians converted to degrees only in the traits).
 
+#include <map>
 #include <optional>
 #include <string>
 #include <vector>
@@ -124,6 +125,7 @@ struct PlantResult {
   double leaf_area_total_m2 = 0;
   double unreached_leaf_area_m2 = 0;
   int node_count = 0, leaf_count = 0;
+  std::map<std::string, double> seconds;  // wall time of each step
   double spacing_m = 0;                 // median nearest-neighbour distance of the plant points
   std::string status = "ok";
   std::vector<std::string> warnings;

@@ -34,7 +34,7 @@ struct PhenotypeOptions {
   int node_min_points = 3;                 // junction points a node needs
   double node_leaf_separation_deg = 60;    // angular gap around the axis that splits two leaves at one node
   // leaves: region growing (Algorithm 1) over a k-nearest-neighbour graph
-  int leaf_k_neighbours = 20;
+  int leaf_k_neighbours = 12;
   double leaf_max_edge_m = 0.015;          // neighbours further than this are not adjacent
   double leaf_normal_angle_deg = 30;       // epsilon_th1: a neighbour joins when normals agree this well
   double leaf_curvature_max = 0.1;         // epsilon_th2: a member grows on only when flatter than this
