@@ -123,3 +123,16 @@ set_tests_properties(stem_width_bad_input PROPERTIES TIMEOUT 300)
 add_test(NAME sample_pod_end_to_end
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/sample_pod.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
 set_tests_properties(sample_pod_end_to_end PROPERTIES TIMEOUT 900)
+
+phenopod_add_test(phenotype_tests
+  SOURCES
+    unit/phenotype_stem_test.cc
+    unit/phenotype_leaf_test.cc
+    unit/phenotype_tables_test.cc
+  DEPENDS phenopod_phenotype)
+
+# phenotype end to end on ground-truth labels of a simulated turntable scan: tables, rerun,
+# evaluate, no-stem and corrupt inputs.
+add_test(NAME phenotype_end_to_end
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/phenotype_end_to_end.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
+set_tests_properties(phenotype_end_to_end PROPERTIES TIMEOUT 300)

@@ -2,6 +2,7 @@
 // The phenotype method as library functions that tests call directly: stem, nodes, leaves,
 // traits. Units are SI (metres, radians converted to degrees only in the traits).
 
+#include <map>
 #include <optional>
 #include <string>
 #include <vector>
@@ -64,13 +65,13 @@ std::optional<double> StemDiameterAt(const StemModel& stem, const PlantPoints& p
                                      double half, const PhenotypeOptions& options);
 
 struct NodeLeaf {
-  Eigen::Vector3d direction;    // unit, perpendicular to the axis, towards the blade
+  Eigen::Vector3d direction = Eigen::Vector3d::UnitX();  // unit, perpendicular to the axis, towards the blade
   std::vector<size_t> seeds;    // junction points (indices into PlantPoints) of this blade
 };
 
 struct Node {
   double z = 0;                 // height of the collar on the centre line
-  Eigen::Vector3d position;     // on the centre line
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();  // on the centre line
   std::vector<NodeLeaf> leaves; // usually one; two when two blades leave one node
   int junction_points = 0;
 };
@@ -111,7 +112,7 @@ struct Phytomer {
   int region = -1;                      // index into the flattened leaves
   std::optional<double> node_height_m, internode_length_m, stem_diameter_m;
   std::optional<LeafTraits> leaf;
-  Eigen::Vector3d node_position, collar;
+  Eigen::Vector3d node_position = Eigen::Vector3d::Zero(), collar = Eigen::Vector3d::Zero();
 };
 
 struct PlantResult {
@@ -124,6 +125,8 @@ struct PlantResult {
   double leaf_area_total_m2 = 0;
   double unreached_leaf_area_m2 = 0;
   int node_count = 0, leaf_count = 0;
+  std::map<std::string, double> seconds;  // wall time of each step
+  double spacing_m = 0;                 // median nearest-neighbour distance of the plant points
   std::string status = "ok";
   std::vector<std::string> warnings;
   std::vector<int> point_phytomer;      // per plant point
