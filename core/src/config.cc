@@ -23,7 +23,10 @@ const std::vector<std::string>& KnownConfigSections() {
 }
 
 const std::vector<std::string>& KnownConfigSubsections() {
-  static const std::vector<std::string> kSubsections = {"phenotype.stem_width"};
+  // Each is owned by its own option set (phenotype stem-width, segment crop, segment leaves,
+  // simulate tof), loaded with LoadOptionsSubtree; the section's main set leaves them alone.
+  static const std::vector<std::string> kSubsections = {"phenotype.stem_width", "segment.crop",
+                                                        "segment.leaves", "simulate.tof"};
   return kSubsections;
 }
 

@@ -15,6 +15,7 @@
 #include "phenopod/core/logging.h"
 #include "phenopod/core/pcd.h"
 #include "phenopod/core/stage.h"
+#include "phenopod/core/config_subtree.h"
 #include "phenopod/segment/leaves.h"
 
 namespace phenopod {
@@ -183,7 +184,7 @@ int LeavesMain(int argc, char** argv) {
     app.footer(ConfigFooter<LeavesOptions>());
     app.parse(argc, argv);
     SetupLogging("segment", ParseLogLevel(common.log_level));
-    const LeavesOptions options = LoadOptions<LeavesOptions>(common.config_file, common.sets);
+    const LeavesOptions options = LoadOptionsSubtree<LeavesOptions>("leaves", common.config_file, common.sets);
     const std::vector<FrameSource> sources = scan.empty() ? WorkFrames(work) : ScanFrames(scan);
 
     StageSpec spec;
