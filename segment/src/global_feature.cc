@@ -41,7 +41,8 @@ KdeMode FindKdeMode(const std::vector<Eigen::Vector2d>& xy, const Eigen::Vector2
     const Eigen::Vector2d cell = h / 4.0;
     const int nx = std::clamp(static_cast<int>((hi.x() - lo.x()) / cell.x()) + 1, 1, 2048);
     const int ny = std::clamp(static_cast<int>((hi.y() - lo.y()) / cell.y()) + 1, 1, 2048);
-    const Eigen::Vector2d step((hi.x() - lo.x()) / nx + 1e-12, (hi.y() - lo.y()) / ny + 1e-12);
+    // A degenerate extent (all samples on one line or point) keeps cells of h/4, not ~0.
+    const Eigen::Vector2d step(std::max((hi.x() - lo.x()) / nx, cell.x()), std::max((hi.y() - lo.y()) / ny, cell.y()));
     std::vector<double> grid(static_cast<size_t>(nx) * ny, 0.0), tmp(grid.size(), 0.0);
     for (const auto& q : xy) {
       const int ix = std::min(nx - 1, static_cast<int>((q.x() - lo.x()) / step.x()));
@@ -50,7 +51,7 @@ KdeMode FindKdeMode(const std::vector<Eigen::Vector2d>& xy, const Eigen::Vector2
     }
     auto blur = [&](int axis) {
       const double sigma_cells = h[axis] / step[axis];
-      const int r = static_cast<int>(std::ceil(3 * sigma_cells));
+      const int r = std::min(static_cast<int>(std::ceil(3 * sigma_cells)), axis == 0 ? nx : ny);
       std::vector<double> kernel(2 * r + 1);
       for (int k = -r; k <= r; ++k) kernel[k + r] = std::exp(-0.5 * k * k / (sigma_cells * sigma_cells));
       for (int iy = 0; iy < ny; ++iy) {

@@ -60,6 +60,7 @@ bool FitGround(const Points3f& points, const std::vector<uint8_t>& label, const 
   if (plane[2] < 0) plane = -plane;
   plane /= plane.head<3>().norm();
   inliers = idx.indices.size();
+  if (plane[2] < std::cos(o.ground_max_tilt_deg * M_PI / 180.0)) return false;
   // Height of the plane above the origin.
   const double offset = -plane[3] / plane[2];
   return std::abs(offset) <= o.ground_max_offset_m;
