@@ -10,7 +10,8 @@ T=$(mktemp -d /tmp/phenopod-workflow.XXXXXX)
 trap "rm -rf \"$T\"" EXIT; [ -n "${KEEP:-}" ] && trap - EXIT
 cd "$T"
 fails=0
-source "$SRC/tests/workflow/lib.sh" || exit 1  # check, tiny
+source "$SRC/tests/workflow/lib.sh" || exit 1  # check, tiny, with_failing_phenotype
+with_failing_phenotype "$T/bin"
 mtime() { stat -c %Y.%y "$1" 2>/dev/null || echo missing; }
 run() { local log=$1; shift; "$PHENOPOD" run "$@" > "$log" 2>&1; echo $? > "$log.rc"; }
 jobs_of() { grep -c "^\[job\] $1 " "$2"; }   # finished jobs of a stage in a run's output
@@ -25,9 +26,9 @@ run a.out camp --out R --cores 2
 check "exit 1 (stage failures)" '[ "$(cat a.out.rc)" = 1 ]'
 check "reconstruct ran for both" '[ "$(jobs_of reconstruct a.out)" = 2 ] && [ -f $RA ] && [ -f $RB ]'
 check "segment ran, phenotype failed for both, in failures.csv with exit 1 and the error line" \
-  '[ -f R/scans/$A/segment/segment.json ] && [ "$(grep -c "^SIM-turntable-s[12],phenotype,1,.\?phenotype: error: .*not implemented yet" R/failures.csv)" = 2 ]'
+  '[ -f R/scans/$A/segment/segment.json ] && [ "$(grep -c "^SIM-turntable-s[12],phenotype,1,.\?phenotype: error: .*injected failure" R/failures.csv)" = 2 ]'
 check "failures.csv header" '[ "$(head -1 R/failures.csv)" = "scan,stage,exit_code,first_error_line,log_path" ]'
-check "stage logs in RESULTS/logs" '[ -s R/logs/$A.reconstruct.log ] && grep -q "not implemented" R/logs/$B.phenotype.log'
+check "stage logs in RESULTS/logs" '[ -s R/logs/$A.reconstruct.log ] && grep -q "injected failure" R/logs/$B.phenotype.log'
 check "header-only plants.csv with FORMATS.md columns" \
   '[ "$(cat R/plants.csv)" = "scan_id,plot,plant,date,crop,environment,plant_height_cm,stem_diameter_mean_mm,stem_diameter_base_mm,node_count,leaf_count,leaf_area_total_cm2,internode_length_mean_cm,points,status,warnings" ]'
 check "header-only phytomers.csv with FORMATS.md columns" \

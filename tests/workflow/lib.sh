@@ -10,3 +10,15 @@ tiny() {
     --set turntable.image_height=120 --set turntable.step_deg=90 --set render.supersample=1 \
     > /dev/null 2>&1 || { echo "simulate failed"; exit 1; }
 }
+
+# with_failing_phenotype DIR: BIN (and PHENOPOD_BIN) become DIR, holding the real reconstruct,
+# segment and simulate and a phenotype that always fails with exit 1 and an error line that
+# says it is injected. The runner's failure isolation, retries and reports are tested against a
+# failure that is certain, whatever the real phenotype makes of a tiny scan.
+with_failing_phenotype() {
+  mkdir -p "$1"
+  for t in reconstruct segment simulate; do cp -p "$BIN/$t" "$1/"; done
+  printf '#!/bin/bash\necho "phenotype: error: injected failure (workflow test)" >&2\nexit 1\n' > "$1/phenotype"
+  chmod +x "$1/phenotype"
+  BIN=$(cd "$1" && pwd); export PHENOPOD_BIN=$BIN
+}

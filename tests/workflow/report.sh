@@ -11,7 +11,8 @@ T=$(mktemp -d /tmp/phenopod-report.XXXXXX)
 trap "rm -rf \"$T\"" EXIT; [ -n "${KEEP:-}" ] && trap - EXIT
 cd "$T"
 fails=0
-source "$SRC/tests/workflow/lib.sh" || exit 1  # check, tiny
+source "$SRC/tests/workflow/lib.sh" || exit 1  # check, tiny, with_failing_phenotype
+with_failing_phenotype "$T/bin"
 
 # -- chromium (Debian package), installed quietly if missing
 CHROME=$(command -v chromium || command -v chromium-browser || true)
@@ -103,8 +104,8 @@ done
 count() { grep -o "$1" "$2" | wc -l; }
 check "runner: 2 plants, data-plant-count=2" \
   'grep -q "data-plant-count=\"2\"" runner.dom && [ "$(count "class=\"plant\" data-scan" runner.dom)" = 2 ]'
-check "runner: 2 failures rows (phenotype not implemented), data-failure-count=2" \
-  'grep -q "data-failure-count=\"2\"" runner.dom && [ "$(count "<tr class=\"failure\"" runner.dom)" = 2 ] && [ "$(count "not implemented yet" runner.dom)" -ge 2 ]'
+check "runner: 2 failures rows (phenotype fails, injected), data-failure-count=2" \
+  'grep -q "data-failure-count=\"2\"" runner.dom && [ "$(count "<tr class=\"failure\"" runner.dom)" = 2 ] && [ "$(count "injected failure" runner.dom)" -ge 2 ]'
 check "hand: 3 plants (2 scans + 1 plants.csv-only row)" \
   'grep -q "data-plant-count=\"3\"" hand.dom && [ "$(count "class=\"plant\" data-scan" hand.dom)" = 3 ]'
 check "hand: 2 failures rows" '[ "$(count "<tr class=\"failure\"" hand.dom)" = 2 ]'
