@@ -16,6 +16,7 @@ phenopod_add_library(phenopod_simulate
     src/rgbd.cc
     src/scene.cc
     src/sensors.cc
+    src/scan_folder.cc
     src/scan_writer.cc
     src/tof.cc
     src/tof_scene.cc

@@ -1,5 +1,7 @@
 #include "phenopod/simulate/rgbd.h"
 
+#include "phenopod/simulate/scan_folder.h"
+
 #include <unistd.h>
 
 #include <Eigen/Geometry>
@@ -211,14 +213,6 @@ Scene BuildScene(const RgbdOptions& o, uint64_t seed, const Eigen::Vector3d& cam
   return scene;
 }
 
-void WritePng(const fs::path& path, const cv::Mat& image) {
-  std::vector<uchar> bytes;
-  if (!cv::imencode(".png", image, bytes, {cv::IMWRITE_PNG_COMPRESSION, 6}))
-    throw InternalError(path.string() + ": PNG encoding failed");
-  fs::create_directories(path.parent_path());
-  WriteFileAtomic(path, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()));
-}
-
 Eigen::Matrix4d LookAt(const Eigen::Vector3d& position, const Eigen::Vector3d& target) {
   const Eigen::Vector3d forward = (target - position).normalized();
   Eigen::Vector3d right = forward.cross(Eigen::Vector3d::UnitZ());
@@ -390,21 +384,8 @@ RgbdFrameSim SimulateRgbdFrame(const RgbdOptions& o, uint64_t seed) {
 SimulatedScanSummary WriteRgbdScan(const RgbdOptions& o, uint64_t seed, const ScanIdentity& id, const fs::path& out,
                                    bool replace) {
   if (o.frames < 1) throw UsageError("--frames must be at least 1, got " + std::to_string(o.frames));
-  const fs::path target = fs::absolute(out);
-  std::error_code ec;
-  if (fs::exists(target, ec) && !replace) throw UsageError(target.string() + " already exists; pass --force to replace it");
-  // Built beside the target and renamed into place, so a killed run leaves no complete-looking scan.
-  const fs::path staging = target.parent_path() / (target.filename().string() + ".partial-" + std::to_string(::getpid()));
-  fs::remove_all(staging, ec);
-  fs::create_directories(staging / "gt");
-  struct Cleanup {
-    fs::path path;
-    bool done = false;
-    ~Cleanup() {
-      std::error_code e;
-      if (!done) fs::remove_all(path, e);
-    }
-  } cleanup{staging};
+  ScanFolder folder(out, replace);
+  const fs::path& staging = folder.path();
 
   const auto start = std::chrono::steady_clock::now();
   std::vector<RgbdFrameSim> frames(o.frames);
@@ -461,11 +442,7 @@ SimulatedScanSummary WriteRgbdScan(const RgbdOptions& o, uint64_t seed, const Sc
                    {"kind", "rgbd"}, {"rig", "rig.json"}, {"captures", captures}});
   WriteJsonAtomic(staging / "gt" / "cameras.json", {{"format", "phenopod.gt_cameras"}, {"version", 1}, {"images", cameras_truth}});
   summary.render_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  if (replace) fs::remove_all(target, ec);
-  fs::rename(staging, target, ec);
-  if (ec) throw InternalError(target.string() + ": cannot move the finished scan into place: " + ec.message());
-  cleanup.done = true;
-  summary.folder = target;
+  summary.folder = folder.Finish();
   return summary;
 }
 

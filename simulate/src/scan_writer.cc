@@ -1,5 +1,7 @@
 #include "phenopod/simulate/scan_writer.h"
 
+#include "phenopod/simulate/scan_folder.h"
+
 #include <unistd.h>
 
 #include <Eigen/Geometry>
@@ -25,15 +27,6 @@ namespace {
 
 constexpr double kWorkspaceMarginM = 0.05;
 
-// PNGs go through memory and the atomic writer; compression level fixed so bytes are stable.
-void WritePng(const fs::path& path, const cv::Mat& image) {
-  std::vector<uchar> bytes;
-  if (!cv::imencode(".png", image, bytes, {cv::IMWRITE_PNG_COMPRESSION, 6}))
-    throw InternalError(path.string() + ": PNG encoding failed");
-  fs::create_directories(path.parent_path());
-  WriteFileAtomic(path, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()));
-}
-
 Json Matrix(const Eigen::Matrix4d& m) { return RowMajorFromMatrix(m); }
 
 Json RigJson(const std::vector<RigCamera>& cameras, bool calibrated) {
@@ -53,36 +46,6 @@ Json ScanHeader(const ScanIdentity& id, const std::string& environment, const st
           {"kind", kind}};
 }
 
-// The folder a scan is built in, renamed to `out` by Finish().
-class ScanFolder {
- public:
-  ScanFolder(const fs::path& out, bool replace) : out_(fs::absolute(out)), replace_(replace) {
-    std::error_code ec;
-    if (fs::exists(out_, ec) && !replace_)
-      throw UsageError(out_.string() + " already exists; pass --force to replace it");
-    staging_ = out_.parent_path() / (out_.filename().string() + ".partial-" + std::to_string(::getpid()));
-    fs::remove_all(staging_, ec);
-    fs::create_directories(staging_ / "gt");
-  }
-  ~ScanFolder() {
-    std::error_code ec;
-    if (!finished_) fs::remove_all(staging_, ec);
-  }
-  const fs::path& path() const { return staging_; }
-  fs::path Finish() {
-    std::error_code ec;
-    if (replace_) fs::remove_all(out_, ec);
-    fs::rename(staging_, out_, ec);
-    if (ec) throw InternalError(out_.string() + ": cannot move the finished scan into place: " + ec.message());
-    finished_ = true;
-    return out_;
-  }
-
- private:
-  fs::path out_, staging_;
-  bool replace_;
-  bool finished_ = false;
-};
 
 Json CameraTruth(const std::string& capture, const std::string& camera, const std::string& image,
                  const RigCamera& rig_camera, const Eigen::Matrix4d& world_from_camera) {

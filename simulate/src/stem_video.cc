@@ -1,5 +1,7 @@
 #include "phenopod/simulate/stem_video.h"
 
+#include "phenopod/simulate/scan_folder.h"
+
 #include <unistd.h>
 
 #include <algorithm>
@@ -203,23 +205,11 @@ StemVideoSummary WriteStemVideoScan(const StemVideoParams& p, uint64_t seed, con
                                     bool replace) {
   if (!(p.plot_length_m > 0.1)) throw UsageError("--length-m must be > 0.1, found " + Fmt(p.plot_length_m, 3));
   const auto started = std::chrono::steady_clock::now();
-  const fs::path out = fs::absolute(out_arg);
+  ScanFolder folder(out_arg, replace);
+  const fs::path& staging = folder.path();
   std::error_code ec;
-  if (fs::exists(out, ec) && !replace) throw UsageError(out.string() + " already exists; pass --force to replace it");
-  // Built beside the target and renamed into place, so a killed run leaves no complete-looking scan.
-  const fs::path staging = out.parent_path() / (out.filename().string() + ".partial-" + std::to_string(::getpid()));
-  fs::remove_all(staging, ec);
-  fs::create_directories(staging / "gt");
   fs::create_directories(staging / "video");
   fs::create_directories(staging / "sensors");
-  struct Cleanup {
-    fs::path dir;
-    bool keep = false;
-    ~Cleanup() {
-      std::error_code e;
-      if (!keep) fs::remove_all(dir, e);
-    }
-  } cleanup{staging};
 
   Rng root(seed);
   Rng plants = root.Fork(1), clutter = root.Fork(2), motion = root.Fork(3), sensors = root.Fork(4);
@@ -489,11 +479,7 @@ StemVideoSummary WriteStemVideoScan(const StemVideoParams& p, uint64_t seed, con
                                                       {"encoder", "sensors/encoder.csv"},
                                                       {"lidar", "sensors/lidar.csv"},
                                                       {"camera_from_lidar_lateral_m", p.camera_from_lidar_lateral_m}}})}});
-  if (replace) fs::remove_all(out, ec);
-  fs::rename(staging, out, ec);
-  if (ec) throw InternalError(out.string() + ": cannot move the finished scan into place: " + ec.message());
-  cleanup.keep = true;
-  summary.folder = out;
+  summary.folder = folder.Finish();
   summary.render_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   return summary;
 }

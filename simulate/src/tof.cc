@@ -1,6 +1,8 @@
 // The ToF sensor model and the row-pass scan writer (tof.h).
 #include "phenopod/simulate/tof.h"
 
+#include "phenopod/simulate/scan_folder.h"
+
 #include <unistd.h>
 
 #include <Eigen/Geometry>
@@ -69,14 +71,6 @@ TofSimOptions LoadTofSimOptions(const std::string& config_file, const std::vecto
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
-
-void WritePng(const fs::path& path, const cv::Mat& image) {
-  std::vector<uchar> bytes;
-  if (!cv::imencode(".png", image, bytes, {cv::IMWRITE_PNG_COMPRESSION, 6}))
-    throw InternalError(path.string() + ": PNG encoding failed");
-  fs::create_directories(path.parent_path());
-  WriteFileAtomic(path, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()));
-}
 
 // Near-infrared (850 nm) reflectance of what a ray hit: leaves reflect strongly, crops a little
 // more than weeds (waxy, healthy, large), soil weakly; a texture and a per-instance factor vary it.
@@ -211,21 +205,9 @@ TofFrame SimulateFrame(const TofScene& scene, const TofSimOptions& o, const Eige
 SimulatedScanSummary WriteTofScan(const TofSimOptions& o, TofCrop crop, uint64_t seed, const ScanIdentity& id,
                                   const fs::path& out_arg, bool replace) {
   const auto started = std::chrono::steady_clock::now();
-  const fs::path out = fs::absolute(out_arg);
-  std::error_code ec;
-  if (fs::exists(out, ec) && !replace) throw UsageError(out.string() + " already exists; pass --force to replace it");
-  const fs::path staging = out.parent_path() / (out.filename().string() + ".partial-" + std::to_string(::getpid()));
-  fs::remove_all(staging, ec);
-  fs::create_directories(staging / "gt");
+  ScanFolder folder(out_arg, replace);
+  const fs::path& staging = folder.path();
   fs::create_directories(staging / "frames");
-  struct Cleanup {
-    fs::path p;
-    bool keep = false;
-    ~Cleanup() {
-      std::error_code e;
-      if (!keep) fs::remove_all(p, e);
-    }
-  } cleanup{staging};
 
   const TofScene scene = BuildTofScene(o, crop, seed);
   const double step = o.speed_mps * o.frame_interval_s;
@@ -276,12 +258,8 @@ SimulatedScanSummary WriteTofScan(const TofSimOptions& o, TofCrop crop, uint64_t
                   {{"format", "phenopod.gt_crops"}, {"version", 1}, {"scan_id", id.scan_id}, {"seed", seed},
                    {"crop", TofCropName(crop)}, {"instances", crop == TofCrop::kBroccoli ? "plants" : "leaves"},
                    {"plants", plants}});
-  if (replace) fs::remove_all(out, ec);
-  fs::rename(staging, out, ec);
-  if (ec) throw InternalError(out.string() + ": cannot move the finished scan into place: " + ec.message());
-  cleanup.keep = true;
   SimulatedScanSummary summary;
-  summary.folder = out;
+  summary.folder = folder.Finish();
   summary.images = frames;
   summary.phytomers = static_cast<int>(scene.plants.size());
   summary.render_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
