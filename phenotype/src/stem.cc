@@ -286,7 +286,16 @@ StemModel FitStem(const PlantPoints& pts, const PhenotypeOptions& o, const std::
     }
     const auto first = std::lower_bound(stem.begin(), stem.end(), z0, [&](size_t i, double v) { return pts.position[i].z() < v; });
     const auto last = std::upper_bound(stem.begin(), stem.end(), z1, [&](double v, size_t i) { return v < pts.position[i].z(); });
-    fits[static_cast<size_t>(k)] = FitSegment(pts, std::vector<size_t>(first, last), z0, z1, o);
+    const std::vector<size_t> window(first, last);
+    fits[static_cast<size_t>(k)] = FitSegment(pts, window, z0, z1, o);
+    // Reconstructed clouds carry noisy normals on thin stems (|n_z| about 0.35 on the sample
+    // turntable's vertical stem, where 0 is right), and the normal-weighted RANSAC then finds
+    // no cylinder at all. Retry such a piece on distance alone.
+    if (!fits[static_cast<size_t>(k)] && o.stem_normal_weight > 0) {
+      PhenotypeOptions distance_only = o;
+      distance_only.stem_normal_weight = 0;
+      fits[static_cast<size_t>(k)] = FitSegment(pts, window, z0, z1, distance_only);
+    }
   }
   std::vector<StemSegment> segs;
   for (const auto& f : fits)
