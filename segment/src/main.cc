@@ -19,17 +19,11 @@ int main(int argc, char** argv) {
   // `segment leaves|leaves-evaluate ...`: individual leaves in RGB-D frames (issue #9).
   if (argc > 1 && std::string(argv[1]) == "leaves") return LeavesMain(argc - 1, argv + 1);
   if (argc > 1 && std::string(argv[1]) == "leaves-evaluate") return LeavesEvaluateMain(argc - 1, argv + 1);
-  return RunTool("segment", [&](CLI::App& app) {
-    app.description("WORK/reconstruct/cloud.ply -> stem/leaf labels in WORK/segment/ (FORMATS.md).");
-    CommonOptions common;
-    std::string work;
-    app.add_option("--in", work, "work folder holding the completed reconstruct stage");
-    AddCommonOptions(app, common);
-    app.footer(ConfigFooter<SegmentOptions>());
-
-    TrainOptions topt;
-    std::vector<std::string> train_works, train_gts, train_labelled;
-    std::string model_out, report_out, svg_out;
+  TrainOptions topt;
+  std::vector<std::string> train_works, train_gts, train_labelled;
+  std::string model_out, report_out, svg_out, eval_work, eval_gt;
+  double eval_tol = 0.006;
+  auto subcommands = [&](CLI::App& app, const CommonOptions& common) -> SubcommandRunner {
     CLI::App* train = app.add_subcommand("train", "train the stem/leaf SVM on labelled clouds (docs/segment.md)");
     train->add_option("--in", train_works, "work folder with a completed reconstruct stage (repeatable; pairs with --gt)");
     train->add_option("--gt", train_gts, "the scan's gt/ folder for the --in of the same position (repeatable)");
@@ -45,45 +39,40 @@ int main(int argc, char** argv) {
     train->add_option("--seed", topt.seed, "sampling seed")->capture_default_str();
     train->add_option("--gt-tolerance-m", topt.gt_tolerance_m, "label transfer tolerance from gt/points.ply")->capture_default_str();
 
-    std::string eval_work, eval_gt;
-    double eval_tol = 0.006;
     CLI::App* evaluate = app.add_subcommand("evaluate", "accuracy of WORK/segment against SCAN/gt (JSON on stdout)");
     evaluate->add_option("--in", eval_work, "work folder with a completed segment stage")->required();
     evaluate->add_option("--gt", eval_gt, "the scan's gt/ folder")->required();
     evaluate->add_option("--tolerance-m", eval_tol, "nearest-neighbour label transfer tolerance")->capture_default_str();
 
-    app.parse(argc, argv);
-    SetupLogging("segment", ParseLogLevel(common.log_level));
-    if (evaluate->parsed()) {
-      std::cout << EvaluateSegmentation(eval_work, eval_gt, eval_tol).dump(2) << "\n";
-      return 0;
-    }
-    if (train->parsed()) {
-      if (train_works.size() != train_gts.size())
-        throw UsageError("segment train: each --in needs its --gt (" + std::to_string(train_works.size()) +
-                         " --in, " + std::to_string(train_gts.size()) + " --gt)");
-      TrainRequest req;
-      for (size_t i = 0; i < train_works.size(); ++i) {
-        RequireCompleteStage(train_works[i], "reconstruct");
-        req.sources.push_back({std::filesystem::path(train_works[i]) / "reconstruct" / "cloud.ply", train_gts[i]});
+    return [&, train, evaluate]() -> std::optional<int> {
+      if (evaluate->parsed()) {
+        std::cout << EvaluateSegmentation(eval_work, eval_gt, eval_tol).dump(2) << "\n";
+        return 0;
       }
-      for (const auto& l : train_labelled) req.sources.push_back({l, ""});
-      req.segment = LoadOptions<SegmentOptions>(common.config_file, common.sets);
-      req.train = topt;
-      req.model_out = model_out;
-      req.report_out = report_out;
-      req.svg_out = svg_out;
-      const Json report = RunTrain(req);
-      std::cout << report["best"].dump() << " test " << report["test"]["accuracy"] << " PR-AUC "
-                << report["test"]["pr_auc"] << "\n";
-      return 0;
-    }
-    SegmentRequest request;
-    request.work = work;
-    request.options = LoadOptions<SegmentOptions>(common.config_file, common.sets);
-    request.command_line = CommandLine(argc, argv);
-    request.force = common.force;
-    RunSegment(request);
-    return 0;
-  });
+      if (train->parsed()) {
+        if (train_works.size() != train_gts.size())
+          throw UsageError("segment train: each --in needs its --gt (" + std::to_string(train_works.size()) +
+                           " --in, " + std::to_string(train_gts.size()) + " --gt)");
+        TrainRequest req;
+        for (size_t i = 0; i < train_works.size(); ++i) {
+          RequireCompleteStage(train_works[i], "reconstruct");
+          req.sources.push_back({std::filesystem::path(train_works[i]) / "reconstruct" / "cloud.ply", train_gts[i]});
+        }
+        for (const auto& l : train_labelled) req.sources.push_back({l, ""});
+        req.segment = LoadOptions<SegmentOptions>(common.config_file, common.sets);
+        req.train = topt;
+        req.model_out = model_out;
+        req.report_out = report_out;
+        req.svg_out = svg_out;
+        const Json report = RunTrain(req);
+        std::cout << report["best"].dump() << " test " << report["test"]["accuracy"] << " PR-AUC "
+                  << report["test"]["pr_auc"] << "\n";
+        return 0;
+      }
+      return std::nullopt;
+    };
+  };
+  return RunWorkStage<SegmentOptions, SegmentRequest>(
+      "segment", "WORK/reconstruct/cloud.ply -> stem/leaf labels in WORK/segment/ (FORMATS.md).",
+      argc, argv, RunSegment, subcommands);
 }

@@ -3,6 +3,7 @@
 // --log-level, and the mapping from exceptions to exit codes.
 
 #include <functional>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -39,12 +40,18 @@ std::string ConfigFooter() {
   return ToolFooter(Options::kSection, OptionsHelp<Options>());
 }
 
+// A stage's own subcommands (`segment train`, `phenotype evaluate`): declared on the app before
+// parsing; the returned runner is called after parsing and logging set-up, and returns the exit
+// code of the subcommand that was given, or nullopt to run the stage itself.
+using SubcommandRunner = std::function<std::optional<int>()>;
+using StageSubcommands = std::function<SubcommandRunner(CLI::App& app, const CommonOptions& common)>;
+
 // The whole main of a stage that reads and writes a work folder (`segment --in WORK`,
 // `phenotype --in WORK`): parse, load config, then run(request). Request has the fields
 // work, options, command_line and force.
 template <class Options, class Request>
 int RunWorkStage(const std::string& tool, const std::string& description, int argc, char** argv,
-                 void (*run)(const Request&)) {
+                 void (*run)(const Request&), const StageSubcommands& subcommands = {}) {
   return RunTool(tool, [&](CLI::App& app) {
     app.description(description);
     CommonOptions common;
@@ -52,8 +59,11 @@ int RunWorkStage(const std::string& tool, const std::string& description, int ar
     app.add_option("--in", work, "work folder holding the completed upstream stage");
     AddCommonOptions(app, common);
     app.footer(ConfigFooter<Options>());
+    const SubcommandRunner run_subcommand = subcommands ? subcommands(app, common) : SubcommandRunner();
     app.parse(argc, argv);
     SetupLogging(tool, ParseLogLevel(common.log_level));
+    if (run_subcommand)
+      if (const std::optional<int> code = run_subcommand()) return *code;
     Request request;
     request.work = work;
     request.options = LoadOptions<Options>(common.config_file, common.sets);
