@@ -31,7 +31,7 @@ phenopod_require_package(OpenCV libopencv-dev 4 COMPONENTS core imgproc imgcodec
 # VTK (pulled in by PCL on Debian) needs MPI::MPI_C; find it first or generation fails.
 phenopod_require_package(MPI "libopenmpi-dev (pulled in by libpcl-dev)" COMPONENTS C)
 phenopod_require_package(PCL libpcl-dev 1.12
-  COMPONENTS common io search kdtree features filters segmentation sample_consensus registration)
+  COMPONENTS common io search kdtree features filters segmentation sample_consensus registration surface)
 
 # FLANN and libsvm ship no CMake config on Debian: look for their headers and libraries directly.
 find_path(FLANN_INCLUDE_DIR flann/flann.hpp)

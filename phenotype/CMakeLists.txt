@@ -5,6 +5,7 @@ phenopod_add_library(phenopod_phenotype
     src/nodes.cc
     src/phenotype.cc
     src/plant.cc
+    src/smoothing.cc
     src/stem.cc
     src/stem_width.cc
     src/stem_width_evaluate.cc

@@ -80,7 +80,10 @@ void RunPhenotype(const PhenotypeRequest& request) {
     spdlog::warn("no scan.json found through the upstream markers: scan_id '{}' from the folder name, other identity columns empty", id.scan_id);
 
   const auto started = std::chrono::steady_clock::now();
-  EstimateNormalsAndCurvature(pts, request.options.normal_k, have_normals);
+  // Smoothing first, so that normals (when labels.ply has none) and curvature see the surface.
+  if (!have_normals) EstimateNormalsAndCurvature(pts, request.options.normal_k, false);
+  const LeafSmoothing smoothing = SmoothLeafSurface(pts, request.options);
+  EstimateNormalsAndCurvature(pts, request.options.normal_k, true);
   const PlantResult result = MeasurePlant(pts, request.options, labels_path.string());
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   for (const auto& w : result.warnings) spdlog::warn("{}", w);
@@ -107,6 +110,8 @@ void RunPhenotype(const PhenotypeRequest& request) {
                 {"node_count", result.node_count},
                 {"leaf_count", result.leaf_count},
                 {"unreached_leaf_points", result.regions.unreached},
+                {"leaf_noise_m", smoothing.noise_m},
+                {"smoothed_leaf_points", smoothing.moved},
                 {"method_seconds", seconds},
                 {"step_seconds", result.seconds}});
 }

@@ -51,6 +51,37 @@ TEST(PhenotypeLeaf, PlanarRectangleOfKnownLengthWidthAreaAngle) {
   EXPECT_NEAR(t.azimuth_deg, azimuth, kAzimuthTolDeg);
 }
 
+// A fused reconstruction's blade: about 1.2 mm of noise across the sheet at 1.6 mm spacing (the
+// figures measured on the simulated turntable reconstructions). Smoothing must bring its
+// triangulated area and its PCA curvature back to the flat blade's.
+TEST(PhenotypeLeafSmoothing, NoisyBladeGetsItsAreaAndFlatnessBack) {
+  const double length = 0.20, width = 0.05;
+  PlantPoints p;
+  Sample(FlatLeaf(Eigen::Vector3d(0.008, 0, 0.1), 40, 30, length, width), 0.0016, 0.0012, LabelValue(Label::kLeaf), 11, &p);
+  PhenotypeOptions o;
+  EstimateNormalsAndCurvature(p, o.normal_k, true);
+  const double noisy_area = PatchArea(p.position);
+  const LeafSmoothing s = SmoothLeafSurface(p, o);
+  EXPECT_GT(s.noise_m, 0.0008);
+  EXPECT_GT(s.moved, p.position.size() * 9 / 10);
+  EstimateNormalsAndCurvature(p, o.normal_k, true);
+  std::vector<double> c = p.curvature;
+  std::nth_element(c.begin(), c.begin() + static_cast<long>(c.size() / 2), c.end());
+  EXPECT_LT(c[c.size() / 2], o.leaf_curvature_max) << "median curvature after smoothing";
+  EXPECT_GT(noisy_area, (1 + kAreaRelTol) * length * width) << "the noise this test models inflates the area";
+  EXPECT_NEAR(PatchArea(p.position), length * width, kAreaRelTol * length * width);
+}
+
+TEST(PhenotypeLeafSmoothing, CleanBladeIsLeftAlone) {
+  PlantPoints p;
+  Sample(FlatLeaf(Eigen::Vector3d(0.008, 0, 0.1), 40, 30, 0.2, 0.05), kSpacing, 0.0, LabelValue(Label::kLeaf), 12, &p);
+  const auto before = p.position;
+  const LeafSmoothing s = SmoothLeafSurface(p, PhenotypeOptions{});
+  EXPECT_LT(s.noise_m, PhenotypeOptions{}.leaf_smoothing_min_noise_m);
+  EXPECT_EQ(s.moved, 0u);
+  EXPECT_EQ(p.position, before);
+}
+
 TEST(PhenotypeLeaf, CurvedRibbon) {
   // Leaves at 30 degrees from vertical and bends down through 80 degrees over its length.
   const Eigen::Vector3d collar(0.008, 0, 0.2);

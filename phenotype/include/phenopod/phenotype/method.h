@@ -23,6 +23,16 @@ struct PlantPoints {
   std::vector<size_t> source;            // row in the input cloud
 };
 
+// Measures the leaf points' surface noise and, when it reaches leaves.smoothing_min_noise_m,
+// moves every leaf point onto a moving-least-squares surface fitted over
+// leaves.smoothing_radius_m (PCL), taking its normal from that surface when normals are present.
+// Stem points are untouched.
+struct LeafSmoothing {
+  double noise_m = 0;  // median RMS distance of a leaf point's normal_k neighbours from their plane
+  size_t moved = 0;    // leaf points moved (0: smoothing did not run)
+};
+LeafSmoothing SmoothLeafSurface(PlantPoints& points, const PhenotypeOptions& options);
+
 // Fills normals (when `have_normals` is false) and curvature from k nearest neighbours (PCL).
 void EstimateNormalsAndCurvature(PlantPoints& points, int k, bool have_normals);
 

@@ -41,6 +41,9 @@ struct PhenotypeOptions {
   int leaf_min_points = 15;                // smaller regions are not leaves
   // normals, when labels.ply has none, and curvature
   int normal_k = 15;
+  // moving-least-squares smoothing of noisy leaf points before normals and curvature
+  double leaf_smoothing_radius_m = 0.01;
+  double leaf_smoothing_min_noise_m = 0.0003;
 
   void Declare(OptionSet& s) {
     s.Add("stem.min_points", &stem_min_points, "stem-labelled points needed to fit the stem", AtLeast(10));
@@ -69,6 +72,11 @@ struct PhenotypeOptions {
     s.Add("leaves.curvature_max", &leaf_curvature_max, "a leaf member grows further only when its curvature is below this", InRange(0.0, 1.0 / 3.0));
     s.Add("leaves.min_points", &leaf_min_points, "smaller regions are not leaves", AtLeast(3));
     s.Add("normals.k", &normal_k, "neighbours for PCA normals and curvature", AtLeast(3));
+    s.Add("leaves.smoothing_radius_m", &leaf_smoothing_radius_m,
+          "moving-least-squares radius that smooths leaf points before curvature and area (0: off)", InRange(0.0, 0.05));
+    s.Add("leaves.smoothing_min_noise_m", &leaf_smoothing_min_noise_m,
+          "smooth only when the leaf points' median plane residual reaches this (ground truth: 0.01 mm; fused scans: ~1 mm)",
+          InRange(0.0, 0.01));
   }
   void Check() const { CheckDeclared(*this); }
 };
