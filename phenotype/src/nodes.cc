@@ -2,6 +2,17 @@
 // the places where blades leave the stem. Those junction points are clustered along the axis
 // (a gap of nodes.gap_m splits two nodes), and each node's points around the axis (an angular
 // gap of nodes.leaf_separation_deg splits two blades at one node).
+//
+// Our addition for reconstructed clouds, where the concave corner between blade and stem is hidden
+// from most views and its remains are often labelled stem: on simulated turntable reconstructions
+// only 43 % of the true leaf surface within 2 cm of a collar is there as leaf, so most blades never
+// meet the expanded cylinder. A blade whose base lies within nodes.reach_m of the stem surface,
+// and that no shell junction explains, still gives a node: its base points, clustered like the
+// shell's, are extrapolated along the blade back to the stem surface for the node height.
+// Cost on clean ground-truth clouds: a tiller's blade that passes within the reach of the main
+// stem becomes a false node (2 -> 4 false of 182 on 20 held-out plants). Requiring the nearest
+// stem point to lie on the main stem's shell removed half of those but lost true nodes end to
+// end (84 % -> 80 %), since the junction's stem-labelled remains lie outside the shell.
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
@@ -85,11 +96,12 @@ std::vector<std::vector<Junction>> SplitByAngle(std::vector<Junction> js, const 
 
 }  // namespace
 
-std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const PhenotypeOptions& o) {
-  std::vector<Node> nodes;
-  if (stem.empty()) return nodes;
-  // Junctions may sit up to a stem radius above the top stem point (the top collar's blade).
-  const double margin = std::max(1.5 * stem.radius.back(), 2 * o.node_min_shell_m);
+namespace {
+
+// Leaf points whose foot lies on the stem's extent and whose distance from the centre line is
+// within `limit(r)`.
+template <typename Limit>
+std::vector<Junction> Junctions(const StemModel& stem, const PlantPoints& pts, double margin, Limit limit) {
   std::vector<Junction> js;
   for (size_t i = 0; i < pts.position.size(); ++i) {
     if (pts.label[i] != LabelValue(Label::kLeaf)) continue;
@@ -97,8 +109,7 @@ std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const
     if (!proj) continue;
     const double z = proj->second;
     if (z < stem.base_z || z > stem.top_z + margin) continue;
-    const double r = stem.RadiusAt(z);
-    if (proj->first > std::max((1 + o.node_radius_expansion) * r, r + o.node_min_shell_m)) continue;
+    if (proj->first > limit(stem.RadiusAt(z))) continue;
     Eigen::Vector3d e1, e2;
     const Eigen::Vector3d t = stem.TangentAt(z);
     Frame(t, &e1, &e2);
@@ -107,12 +118,90 @@ std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const
     if (a < 0) a += 2 * kPi;
     js.push_back({i, z, a});
   }
+  return js;
+}
+
+std::vector<std::vector<Junction>> ClusterAlongAxis(std::vector<Junction> js, double gap) {
   std::sort(js.begin(), js.end(), [](const Junction& a, const Junction& b) { return a.z < b.z; });
   std::vector<std::vector<Junction>> clusters;
   for (const auto& j : js) {
-    if (clusters.empty() || j.z - clusters.back().back().z > o.node_gap_m) clusters.emplace_back();
+    if (clusters.empty() || j.z - clusters.back().back().z > gap) clusters.emplace_back();
     clusters.back().push_back(j);
   }
+  return clusters;
+}
+
+NodeLeaf BladeOf(const std::vector<Junction>& group, const Eigen::Vector3d& e1, const Eigen::Vector3d& e2) {
+  NodeLeaf leaf;
+  double sx = 0, sy = 0;
+  for (const auto& j : group) {
+    sx += std::cos(j.angle);
+    sy += std::sin(j.angle);
+    leaf.seeds.push_back(j.point);
+  }
+  const double a = std::atan2(sy, sx);
+  leaf.direction = (std::cos(a) * e1 + std::sin(a) * e2).normalized();
+  return leaf;
+}
+
+double AngleBetween(double a, double b) {
+  const double d = std::fmod(std::abs(a - b), 2 * kPi);
+  return std::min(d, 2 * kPi - d);
+}
+
+double MeanAngle(const std::vector<Junction>& group) {
+  double sx = 0, sy = 0;
+  for (const auto& j : group) {
+    sx += std::cos(j.angle);
+    sy += std::sin(j.angle);
+  }
+  double a = std::atan2(sy, sx);
+  return a < 0 ? a + 2 * kPi : a;
+}
+
+// Height where the blade base meets the stem surface: a least-squares line z(s) through the
+// base points, with s the distance from the centre line along the blade's direction (not the
+// radial distance, which grows across a wide blade at one height and flattens the line),
+// evaluated at the stem radius, and kept within the base's own height range widened by the reach
+// (a blade that leaves the stem steeply has an ill-conditioned line).
+double ExtrapolatedHeight(const std::vector<Junction>& group, const PlantPoints& pts, const StemModel& stem, double reach) {
+  const double a = MeanAngle(group);
+  double ss = 0, sz = 0, sss = 0, ssz = 0, zmin = 1e30, zmax = -1e30;
+  for (const auto& j : group) {
+    Eigen::Vector3d e1, e2;
+    Frame(stem.TangentAt(j.z), &e1, &e2);
+    const double d = (pts.position[j.point] - stem.CentreAt(j.z)).dot(std::cos(a) * e1 + std::sin(a) * e2);
+    ss += d;
+    sz += j.z;
+    sss += d * d;
+    ssz += d * j.z;
+    zmin = std::min(zmin, j.z);
+    zmax = std::max(zmax, j.z);
+  }
+  const double n = static_cast<double>(group.size());
+  const double var = sss / n - (ss / n) * (ss / n);
+  const double zmean = sz / n;
+  double z = zmean;
+  if (var > 1e-8) {
+    const double slope = (ssz / n - (ss / n) * zmean) / var;
+    z = zmean + slope * (stem.RadiusAt(zmean) - ss / n);
+  }
+  return std::clamp(z, zmin - reach, zmax + reach);
+}
+
+}  // namespace
+
+std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const PhenotypeOptions& o) {
+  std::vector<Node> nodes;
+  if (stem.empty()) return nodes;
+  // Junctions may sit up to a stem radius above the top stem point (the top collar's blade).
+  const double margin = std::max(1.5 * stem.radius.back(), 2 * o.node_min_shell_m);
+  const auto shell = [&](double r) { return std::max((1 + o.node_radius_expansion) * r, r + o.node_min_shell_m); };
+  const auto clusters = ClusterAlongAxis(Junctions(stem, pts, margin, shell), o.node_gap_m);
+  struct Blade {
+    double z0, z1, angle;
+  };
+  std::vector<Blade> shell_blades;
   for (const auto& cluster : clusters) {
     if (static_cast<int>(cluster.size()) < o.node_min_points) continue;
     Node node;
@@ -126,18 +215,48 @@ std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const
     Eigen::Vector3d e1, e2;
     Frame(stem.TangentAt(node.z), &e1, &e2);
     for (const auto& group : SplitByAngle(cluster, o)) {
-      NodeLeaf leaf;
-      double sx = 0, sy = 0;
+      node.leaves.push_back(BladeOf(group, e1, e2));
+      shell_blades.push_back({group.front().z, group.back().z, MeanAngle(group)});
       for (const auto& j : group) {
-        sx += std::cos(j.angle);
-        sy += std::sin(j.angle);
-        leaf.seeds.push_back(j.point);
+        shell_blades.back().z0 = std::min(shell_blades.back().z0, j.z);
+        shell_blades.back().z1 = std::max(shell_blades.back().z1, j.z);
       }
-      const double a = std::atan2(sy, sx);
-      leaf.direction = (std::cos(a) * e1 + std::sin(a) * e2).normalized();
-      node.leaves.push_back(leaf);
     }
     if (!node.leaves.empty()) nodes.push_back(node);
+  }
+
+  if (o.node_reach_m > 0) {
+    const auto reach = [&](double r) { return r + o.node_reach_m; };
+    const auto js = Junctions(stem, pts, margin + o.node_reach_m, reach);
+    // A base group is explained by a shell blade on the same side of the stem whose junction
+    // reaches within the base's height range (widened by the reach: a blade base climbs or drops
+    // by up to about the reach before the shell would have caught it).
+    const double separation = o.node_leaf_separation_deg * kPi / 180.0;
+    for (const auto& cluster : ClusterAlongAxis(js, o.node_gap_m)) {
+      if (static_cast<int>(cluster.size()) < o.node_min_points) continue;
+      for (const auto& group : SplitByAngle(cluster, o)) {
+        double z0 = 1e30, z1 = -1e30;
+        for (const auto& j : group) {
+          z0 = std::min(z0, j.z);
+          z1 = std::max(z1, j.z);
+        }
+        const double angle = MeanAngle(group);
+        bool explained = false;
+        for (const auto& b : shell_blades)
+          if (b.z1 >= z0 - o.node_reach_m && b.z0 <= z1 + o.node_reach_m && AngleBetween(b.angle, angle) < separation) explained = true;
+        if (explained) continue;
+        Node node;
+        node.z = ExtrapolatedHeight(group, pts, stem, o.node_reach_m);
+        node.position = stem.CentreAt(node.z);
+        node.junction_points = static_cast<int>(group.size());
+        node.extrapolated = true;
+        Eigen::Vector3d e1, e2;
+        Frame(stem.TangentAt(node.z), &e1, &e2);
+        node.leaves.push_back(BladeOf(group, e1, e2));
+        nodes.push_back(node);
+      }
+    }
+    std::sort(nodes.begin(), nodes.end(), [](const Node& a, const Node& b) { return a.z < b.z; });
   }
   return nodes;
 }

@@ -221,7 +221,7 @@ Json PlantResult::ToJson() const {
     Json dirs = Json::array();
     for (const auto& l : n.leaves) dirs.push_back(Vec(l.direction));
     nodes_json.push_back({{"height_m", n.z}, {"position", Vec(n.position)}, {"junction_points", n.junction_points},
-                          {"leaf_directions", dirs}});
+                          {"extrapolated", n.extrapolated}, {"leaf_directions", dirs}});
   }
   Json phytomers_json = Json::array();
   for (const auto& p : phytomers) {

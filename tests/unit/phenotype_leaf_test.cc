@@ -148,6 +148,34 @@ TEST(PhenotypePlant, OneLeaf) {
   EXPECT_EQ(r.status, "ok");
 }
 
+// A reconstruction loses the corner between blade and stem: the upper blade's first 1.5 cm is
+// cut away, so none of it meets the expanded cylinder. The blade base within nodes.reach_m still
+// gives its node, extrapolated along the blade to the stem surface; with the reach off it is lost.
+TEST(PhenotypePlant, BladeWithOccludedCollarStillGivesItsNode) {
+  PlantPoints full = Plant({{0.12, 0}, {0.30, 180}});
+  PlantPoints p;
+  const Eigen::Vector3d hidden_collar(-0.008, 0, 0.30);
+  for (size_t i = 0; i < full.position.size(); ++i) {
+    if (full.label[i] == LabelValue(Label::kLeaf) && (full.position[i] - hidden_collar).norm() < 0.015) continue;
+    p.position.push_back(full.position[i]);
+    p.normal.push_back(full.normal[i]);
+    p.curvature.push_back(full.curvature[i]);
+    p.label.push_back(full.label[i]);
+    p.source.push_back(p.source.size());
+  }
+  const PlantResult r = MeasurePlant(p, PhenotypeOptions{}, "test");
+  ASSERT_EQ(r.node_count, 2);
+  EXPECT_FALSE(r.nodes[0].extrapolated);
+  EXPECT_TRUE(r.nodes[1].extrapolated);
+  EXPECT_NEAR(r.nodes[1].z, 0.30, 0.005);
+  ASSERT_EQ(r.leaf_count, 2);
+  EXPECT_NEAR(r.phytomers[1].leaf->azimuth_deg, 180, kAzimuthTolDeg);
+
+  PhenotypeOptions shell_only;
+  shell_only.node_reach_m = 0;
+  EXPECT_EQ(MeasurePlant(p, shell_only, "test").node_count, 1);
+}
+
 TEST(PhenotypePlant, TwoLeavesAtTheSameNode) {
   const PlantResult r = MeasurePlant(Plant({{0.1, 0}, {0.25, 0}, {0.25, 180}}), PhenotypeOptions{}, "test");
   EXPECT_EQ(r.node_count, 2);

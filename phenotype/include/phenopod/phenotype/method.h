@@ -84,6 +84,7 @@ struct Node {
   Eigen::Vector3d position = Eigen::Vector3d::Zero();  // on the centre line
   std::vector<NodeLeaf> leaves; // usually one; two when two blades leave one node
   int junction_points = 0;
+  bool extrapolated = false;    // found from a blade base within nodes.reach_m, not the shell
 };
 
 // Leaf points inside the expanded cylinders, clustered along the axis, then around it.

@@ -32,6 +32,7 @@ struct PhenotypeOptions {
   double node_min_shell_m = 0.005;         // the expanded shell is at least this thick (a thin stem's 25 % holds no samples)
   double node_gap_m = 0.01;                // junction points further apart along the axis: two nodes
   int node_min_points = 3;                 // junction points a node needs
+  double node_reach_m = 0.03;              // a blade base this far from the stem surface, unexplained by the shell, gives a node (0: off)
   double node_leaf_separation_deg = 60;    // angular gap around the axis that splits two leaves at one node
   // leaves: region growing (Algorithm 1) over a k-nearest-neighbour graph
   int leaf_k_neighbours = 12;
@@ -64,6 +65,9 @@ struct PhenotypeOptions {
           "the expanded cylinder reaches at least this far beyond the stem surface", AtLeast(0.0));
     s.Add("nodes.gap_m", &node_gap_m, "junction points further apart along the axis belong to two nodes", GreaterThan(0.0));
     s.Add("nodes.min_points", &node_min_points, "junction points a node needs", AtLeast(1));
+    s.Add("nodes.reach_m", &node_reach_m,
+          "a blade whose base is this close to the stem surface but misses the shell still gives a node, extrapolated (0: off)",
+          InRange(0.0, 0.1));
     s.Add("nodes.leaf_separation_deg", &node_leaf_separation_deg,
           "angular gap around the axis that splits two leaves at one node", InRange(10.0, 180.0));
     s.Add("leaves.k_neighbours", &leaf_k_neighbours, "neighbours of a point in the region-growing graph", AtLeast(3));
