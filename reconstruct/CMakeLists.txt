@@ -4,6 +4,7 @@ phenopod_add_library(phenopod_reconstruct
     src/colmap_model.cc
     src/evaluate.cc
     src/fusion.cc
+    src/metric_alignment.cc
     src/ingest.cc
     src/patch_match.cc
     src/pod.cc
@@ -18,4 +19,4 @@ phenopod_add_executable(reconstruct
   DEPENDS phenopod_reconstruct)
 # GCC 12 reports a false -Warray-bounds inside Eigen's Umeyama (instantiated by PCL's ICP
 # headers) after inlining; it is not our code and -Werror would stop the build.
-set_source_files_properties(src/turntable.cc src/sfm.cc PROPERTIES COMPILE_OPTIONS -Wno-array-bounds)
+set_source_files_properties(src/turntable.cc src/sfm.cc src/metric_alignment.cc PROPERTIES COMPILE_OPTIONS -Wno-array-bounds)

@@ -98,13 +98,14 @@ MvsView Undistort(const cv::Mat& grey8, const CameraIntrinsics& camera, double s
 }  // namespace
 
 void CheckPodScan(const Scan& scan) {
-  if (!scan.rig->calibrated())
-    throw InternalError("reconstruct: the uncalibrated pod mode (COLMAP mapper, then scale and gravity from the rig and the arm) "
-                        "is not implemented yet (issue #4); " + scan.rig->file.string() + " lacks params or pod_from_camera");
+  const bool calibrated = scan.rig->calibrated();
   for (const auto& capture : scan.captures) {
     if (!capture.world_from_pod && !capture.arm_height_m)
-      throw InputError(scan.file, "capture '" + capture.id + "' has neither world_from_pod nor arm_height_m: the calibrated pod "
-                                  "mode needs one of them to place the rig in the world");
+      throw InputError(scan.file, "capture '" + capture.id + "' has neither world_from_pod nor arm_height_m: " +
+                                      (calibrated ? std::string("the calibrated pod mode needs one of them to place the rig in the world")
+                                                  : scan.rig->file.filename().string() +
+                                                        " is uncalibrated, and the uncalibrated mode needs one of them on every capture to fix "
+                                                        "gravity and the ground (z = 0) of the mapper's reconstruction"));
     for (const auto& [camera_name, file] : capture.images) {
       const RigCamera* camera = scan.rig->Find(camera_name);
       const cv::Mat image = cv::imread(file.string(), cv::IMREAD_UNCHANGED);
@@ -133,8 +134,11 @@ void RunPod(const Scan& scan, StageRun& run, const PodOptions& o, const std::str
   }
   const fs::path image_root = inside ? scan.folder : CommonFolder(files);
 
-  // 1. SfM with the known rig.
-  SfmResult sfm = CalibratedSfm(scan, image_root, run.Output("sfm"), colmap, o.sfm);
+  // 1. SfM: with the known rig, or (no params or no pod_from_camera) COLMAP's mapper made metric
+  // from the scan's cues; the dense stage then uses the mapper's aligned poses and intrinsics.
+  SfmResult sfm = scan.rig->calibrated() ? CalibratedSfm(scan, image_root, run.Output("sfm"), colmap, o.sfm)
+                                         : UncalibratedSfm(scan, image_root, run.Output("sfm"), colmap, o.sfm);
+  const bool refined_poses = o.sfm.refine_poses || sfm.uncalibrated;
   for (const auto& image : sfm.images)
     if (!image.registered) spdlog::warn("image {} not registered: {}", image.name, image.reason);
 
@@ -163,7 +167,7 @@ void RunPod(const Scan& scan, StageRun& run, const PodOptions& o, const std::str
                                     " verified image pairs): the images do not overlap, or carry too little texture; nothing was reconstructed");
   // sparse/ holds the cameras the cloud was made with: the adjusted model, or the rig's poses
   // with the points triangulated from them.
-  WriteSparseModelText(run.Output("sparse"), o.sfm.refine_poses ? sfm.model : sfm.rig_model);
+  WriteSparseModelText(run.Output("sparse"), refined_poses ? sfm.model : sfm.rig_model);
 
   // 2. Views for MVS: undistorted, scaled, with a depth range from the sparse points.
   const auto t_views = std::chrono::steady_clock::now();
@@ -229,7 +233,7 @@ void RunPod(const Scan& scan, StageRun& run, const PodOptions& o, const std::str
     const cv::Mat grey = cv::imread(image.file.string(), cv::IMREAD_GRAYSCALE);
     if (grey.empty()) throw InputError(image.file, "cannot be decoded as an image");
     MvsView v = Undistort(grey, camera, scale);
-    const Eigen::Matrix4d world_from_camera = o.sfm.refine_poses ? image.refined_world_from_camera : image.nominal_world_from_camera;
+    const Eigen::Matrix4d world_from_camera = refined_poses ? image.refined_world_from_camera : image.nominal_world_from_camera;
     const Eigen::Matrix4d camera_from_world = world_from_camera.inverse();
     v.camera_from_world_r = camera_from_world.topLeftCorner<3, 3>();
     v.camera_from_world_t = camera_from_world.topRightCorner<3, 1>();
@@ -317,13 +321,13 @@ void RunPod(const Scan& scan, StageRun& run, const PodOptions& o, const std::str
   WritePly(run.Output("cloud.ply"), cloud);
   spdlog::info("pod: {} points from {} depth maps ({}x{})", cloud.size(), refs.size(), depth_width, depth_height);
 
-  Json figures = {{"method", "pod_calibrated_colmap_patchmatch"},
+  Json figures = {{"method", sfm.uncalibrated ? "pod_uncalibrated_colmap_mapper_patchmatch" : "pod_calibrated_colmap_patchmatch"},
                   {"points", cloud.size()},
                   {"sfm", sfm.Figures()},
                   {"heights", heights},
                   {"depth_maps", refs.size()},
                   {"depth_map_size", {depth_width, depth_height}},
-                  {"poses_used", o.sfm.refine_poses ? "bundle_adjusted" : "rig"},
+                  {"poses_used", sfm.uncalibrated ? "mapper_aligned" : o.sfm.refine_poses ? "bundle_adjusted" : "rig"},
                   {"fusion", {{"candidates", fusion.candidates}, {"consistent", fusion.consistent}, {"after_voxel", fusion.after_voxel},
                               {"after_workspace", fusion.after_workspace}, {"points", fusion.points}}},
                   {"seconds", {{"sift", sfm.seconds["sift"]}, {"matching", sfm.seconds["matching"]},
@@ -333,6 +337,13 @@ void RunPod(const Scan& scan, StageRun& run, const PodOptions& o, const std::str
                                {"patch_match_per_image", refs.empty() ? 0.0 : (photo_seconds + geo_seconds) / refs.size()},
                                {"fusion", fusion_seconds}, {"total", Since(start)}}},
                   {"warnings", warnings}};
+  if (sfm.uncalibrated) {
+    figures["seconds"]["mapper"] = sfm.seconds["mapper"];
+    figures["seconds"]["alignment"] = sfm.seconds["alignment"];
+    // Said once at the top level, so a reader of reconstruct.json sees how the cloud became metric.
+    figures["metric_cues"] = {{"scale", sfm.alignment.ToJson()["scale"]}, {"gravity", sfm.alignment.ToJson()["gravity"]},
+                              {"origin", sfm.alignment.ToJson()["origin"]}};
+  }
   run.Complete(figures);
 }
 

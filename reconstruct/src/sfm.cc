@@ -18,6 +18,7 @@
 #include "phenopod/core/camera_model.h"
 #include "phenopod/core/error.h"
 #include "phenopod/core/logging.h"
+#include "phenopod/reconstruct/metric_alignment.h"
 
 namespace phenopod {
 namespace fs = std::filesystem;
@@ -29,38 +30,55 @@ void SfmOptions::Declare(OptionSet& s) {
               "pairs across neighbouring heights: same_camera = each camera with itself; all = every camera pair");
   s.Add("pod.sfm.min_triangulated", &min_triangulated, "an image with fewer triangulated features is not registered", InRange(1, 100000));
   s.Add("pod.sfm.refine_poses", &refine_poses, "the dense stage uses the bundle-adjusted poses instead of the rig's");
-  s.Add("pod.sfm.threads", &threads, "threads of COLMAP's SIFT extraction and matching", InRange(1, 256));
+  s.Add("pod.sfm.threads", &threads, "threads of COLMAP's SIFT extraction, matching and mapper", InRange(1, 256));
+  s.Add("pod.sfm.max_scale_residual", &max_scale_residual,
+        "uncalibrated rigs: refuse the scale when its cues' RMS relative residual is above this", InRange(0.0001, 1.0));
 }
 
 void SfmOptions::Check() const { CheckDeclared(*this); }
 
 Json SfmResult::Figures() const {
-  Json list = Json::array();
+  Json list = Json::array(), not_registered = Json::array();
   double max_mm = 0, max_deg = 0, sum_mm = 0, sum_deg = 0;
-  size_t registered = 0;
+  size_t registered = 0, compared = 0;
   for (const auto& i : images) {
     Json j = {{"image", i.name}, {"features", i.features}, {"triangulated", i.triangulated}, {"registered", i.registered}};
     if (i.registered) {
-      j["moved_mm"] = i.moved_mm;
-      j["turned_deg"] = i.turned_deg;
-      max_mm = std::max(max_mm, i.moved_mm);
-      max_deg = std::max(max_deg, i.turned_deg);
-      sum_mm += i.moved_mm;
-      sum_deg += i.turned_deg;
       ++registered;
+      if (i.has_nominal) {
+        j["moved_mm"] = i.moved_mm;
+        j["turned_deg"] = i.turned_deg;
+        max_mm = std::max(max_mm, i.moved_mm);
+        max_deg = std::max(max_deg, i.turned_deg);
+        sum_mm += i.moved_mm;
+        sum_deg += i.turned_deg;
+        ++compared;
+      }
     } else {
       j["reason"] = i.reason;
+      not_registered.push_back({{"image", i.name}, {"reason", i.reason}});
     }
     list.push_back(j);
   }
   Json steps = Json::object();
   for (const auto& [k, v] : seconds) steps[k] = v;
-  return {{"mode", "calibrated"}, {"images", images.size()}, {"registered", registered},
-          {"pairs", pairs}, {"verified_pairs", verified_pairs}, {"points3d", model.points.size()},
-          {"ba_initial_cost_px", ba_initial_px}, {"ba_final_cost_px", ba_final_px},
-          {"pose_refinement", {{"mean_moved_mm", registered ? sum_mm / registered : 0.0}, {"max_moved_mm", max_mm},
-                               {"mean_turned_deg", registered ? sum_deg / registered : 0.0}, {"max_turned_deg", max_deg}}},
-          {"seconds", steps}, {"image_reports", list}};
+  Json out = {{"mode", uncalibrated ? "uncalibrated" : "calibrated"}, {"images", images.size()}, {"registered", registered},
+              {"pairs", pairs}, {"verified_pairs", verified_pairs}, {"points3d", model.points.size()},
+              {"seconds", steps}, {"not_registered", not_registered}, {"image_reports", list}};
+  if (compared > 0 || !uncalibrated)
+    out["pose_refinement"] = {{"images", compared}, {"mean_moved_mm", compared ? sum_mm / compared : 0.0}, {"max_moved_mm", max_mm},
+                              {"mean_turned_deg", compared ? sum_deg / compared : 0.0}, {"max_turned_deg", max_deg}};
+  if (uncalibrated) {
+    out["alignment"] = alignment.ToJson();
+    out["intrinsics"] = intrinsics_refined ? "refined_by_mapper" : "rig_params_fixed";
+    Json others = Json::array();
+    for (const auto& m : other_models) others.push_back({{"model", m.index}, {"images", m.images}, {"points3d", m.points}});
+    out["other_models"] = others;
+  } else {
+    out["ba_initial_cost_px"] = ba_initial_px;
+    out["ba_final_cost_px"] = ba_final_px;
+  }
+  return out;
 }
 
 void RunLoggedCommand(const std::vector<std::string>& argv, const fs::path& log) {
@@ -101,17 +119,10 @@ void RunLoggedCommand(const std::vector<std::string>& argv, const fs::path& log)
 }
 
 Eigen::Matrix4d PodWorldFromCamera(const Capture& capture, const RigCamera& camera) {
-  Eigen::Matrix4d world_from_pod;
-  if (capture.world_from_pod) {
-    world_from_pod = *capture.world_from_pod;
-  } else {
-    // Default mount: pod x -> world x, pod y (down) -> world -z, pod z (forward) -> world +y.
-    world_from_pod << 1, 0, 0, 0,  //
-        0, 0, 1, 0,                //
-        0, -1, 0, *capture.arm_height_m,  //
-        0, 0, 0, 1;
-  }
-  return world_from_pod * *camera.pod_from_camera;
+  const auto world_from_pod = CaptureWorldFromPod(capture);
+  if (!world_from_pod || !camera.pod_from_camera)
+    throw InternalError("PodWorldFromCamera: capture '" + capture.id + "' or camera '" + camera.name + "' has no pose");
+  return *world_from_pod * *camera.pod_from_camera;
 }
 
 namespace {
@@ -161,20 +172,10 @@ double ParseBaCost(const fs::path& log, const std::string& which) {
   return value;
 }
 
-}  // namespace
-
-SfmResult CalibratedSfm(const Scan& scan, const fs::path& image_root, const fs::path& work,
-                        const std::string& colmap, const SfmOptions& o) {
-  SfmResult result;
-  fs::remove_all(work);
-  fs::create_directories(work);
-  const fs::path db = work / "database.db";
-  const fs::path log = work / "colmap.log";
-  const std::string threads = std::to_string(o.threads);
-
-  // Images, grouped by identical intrinsics so each group shares one COLMAP camera.
-  std::map<std::string, std::vector<size_t>> groups;  // "MODEL params" -> image indices
-  std::map<std::string, const RigCamera*> group_camera;
+// The scan's images, named relative to `image_root`, with their nominal poses where the rig and
+// the capture give one.
+std::vector<SfmImage> ListImages(const Scan& scan, const fs::path& image_root) {
+  std::vector<SfmImage> images;
   for (const auto& capture : scan.captures) {
     for (const auto& [camera_name, file] : capture.images) {
       const RigCamera* camera = scan.rig->Find(camera_name);
@@ -185,93 +186,139 @@ SfmResult CalibratedSfm(const Scan& scan, const fs::path& image_root, const fs::
       image.capture = capture.id;
       image.camera = camera_name;
       image.file = file;
-      image.nominal_world_from_camera = PodWorldFromCamera(capture, *camera);
-      const std::string key = std::string(CameraModelName(camera->model)) + " " + std::to_string(camera->width) + " " +
-                              std::to_string(camera->height) + " " + ParamsText(*camera->params);
-      groups[key].push_back(result.images.size());
-      group_camera[key] = camera;
-      result.images.push_back(image);
+      if (camera->pod_from_camera && CaptureWorldFromPod(capture)) {
+        image.nominal_world_from_camera = PodWorldFromCamera(capture, *camera);
+        image.has_nominal = true;
+      }
+      images.push_back(image);
     }
   }
+  return images;
+}
 
-  auto t = std::chrono::steady_clock::now();
+// Images that share one COLMAP camera; its intrinsics are given (and kept) when `camera->params`.
+struct FeatureGroup {
+  const RigCamera* camera = nullptr;
+  std::vector<size_t> members;
+};
+
+// SIFT for every group (one feature_extractor run each, single_camera), then the image and
+// camera ids and keypoint counts COLMAP assigned, read back from its database.
+void ExtractFeatures(const std::vector<FeatureGroup>& groups, const fs::path& image_root, const fs::path& work,
+                     const std::string& colmap, const SfmOptions& o, SfmResult* result, std::map<std::string, int>* camera_of) {
+  const fs::path db = work / "database.db";
+  const fs::path log = work / "colmap.log";
+  const auto t = std::chrono::steady_clock::now();
   int group_index = 0;
-  for (const auto& [key, members] : groups) {
+  for (const auto& group : groups) {
     const fs::path list = work / ("images_" + std::to_string(group_index++) + ".txt");
     {
       std::ofstream out(list);
-      for (size_t m : members) out << result.images[m].name << "\n";
+      for (size_t m : group.members) out << result->images[m].name << "\n";
     }
-    const RigCamera* camera = group_camera[key];
-    RunLoggedCommand({colmap, "feature_extractor", "--database_path", db.string(), "--image_path", image_root.string(),
-                      "--image_list_path", list.string(), "--ImageReader.camera_model", CameraModelName(camera->model),
-                      "--ImageReader.single_camera", "1", "--ImageReader.camera_params", ParamsText(*camera->params),
-                      "--SiftExtraction.use_gpu", "0", "--SiftExtraction.num_threads", threads,
-                      "--SiftExtraction.max_num_features", std::to_string(o.max_features)},
-                     log);
+    std::vector<std::string> argv = {colmap, "feature_extractor", "--database_path", db.string(), "--image_path", image_root.string(),
+                                     "--image_list_path", list.string(), "--ImageReader.camera_model", CameraModelName(group.camera->model),
+                                     "--ImageReader.single_camera", "1",
+                                     "--SiftExtraction.use_gpu", "0", "--SiftExtraction.num_threads", std::to_string(o.threads),
+                                     "--SiftExtraction.max_num_features", std::to_string(o.max_features)};
+    if (group.camera->params) {
+      argv.push_back("--ImageReader.camera_params");
+      argv.push_back(ParamsText(*group.camera->params));
+    }
+    RunLoggedCommand(argv, log);
   }
-  result.seconds["sift"] = Since(t);
+  result->seconds["sift"] = Since(t);
 
-  // The ids COLMAP assigned, read back from its database.
-  std::map<std::string, int> id_of, camera_of;
+  std::map<std::string, int> id_of;
   std::map<int, int> keypoints;
   {
     Database database(db);
     database.Query("SELECT image_id, name, camera_id FROM images", [&](sqlite3_stmt* s) {
       const std::string name = reinterpret_cast<const char*>(sqlite3_column_text(s, 1));
       id_of[name] = sqlite3_column_int(s, 0);
-      camera_of[name] = sqlite3_column_int(s, 2);
+      (*camera_of)[name] = sqlite3_column_int(s, 2);
     });
     database.Query("SELECT image_id, rows FROM keypoints", [&](sqlite3_stmt* s) { keypoints[sqlite3_column_int(s, 0)] = sqlite3_column_int(s, 1); });
   }
-  for (auto& image : result.images) {
+  for (auto& image : result->images) {
     const auto it = id_of.find(image.name);
     if (it == id_of.end()) throw InternalError("COLMAP's feature_extractor did not import " + image.name + "; see " + log.string());
     image.image_id = it->second;
     image.features = keypoints.count(image.image_id) ? keypoints[image.image_id] : 0;
   }
+}
 
-  // The pair list: same height, and neighbouring heights (capture order is arm order).
+// matches_importer on the pairs of the same height and of neighbouring heights (capture order is
+// arm order), never exhaustive. InputError when no pair verifies.
+void MatchNeighbouringHeights(const Scan& scan, const fs::path& work, const std::string& colmap, const SfmOptions& o, SfmResult* result) {
+  const fs::path db = work / "database.db";
+  const fs::path log = work / "colmap.log";
   std::map<std::string, size_t> capture_index;
   for (size_t k = 0; k < scan.captures.size(); ++k) capture_index[scan.captures[k].id] = k;
   std::vector<std::pair<size_t, size_t>> pairs;
-  for (size_t a = 0; a < result.images.size(); ++a) {
-    for (size_t b = a + 1; b < result.images.size(); ++b) {
-      const auto ha = capture_index[result.images[a].capture], hb = capture_index[result.images[b].capture];
+  for (size_t a = 0; a < result->images.size(); ++a) {
+    for (size_t b = a + 1; b < result->images.size(); ++b) {
+      const auto ha = capture_index[result->images[a].capture], hb = capture_index[result->images[b].capture];
       const size_t gap = ha > hb ? ha - hb : hb - ha;
       if (gap > 1) continue;
-      if (gap == 1 && o.cross_height == CrossHeightPairs::kSameCamera && result.images[a].camera != result.images[b].camera) continue;
+      if (gap == 1 && o.cross_height == CrossHeightPairs::kSameCamera && result->images[a].camera != result->images[b].camera) continue;
       pairs.push_back({a, b});
     }
   }
-  result.pairs = pairs.size();
+  result->pairs = pairs.size();
   const fs::path pair_list = work / "pairs.txt";
   {
     std::ofstream out(pair_list);
-    for (const auto& [a, b] : pairs) out << result.images[a].name << " " << result.images[b].name << "\n";
+    for (const auto& [a, b] : pairs) out << result->images[a].name << " " << result->images[b].name << "\n";
   }
-  t = std::chrono::steady_clock::now();
+  const auto t = std::chrono::steady_clock::now();
   if (!pairs.empty())
     RunLoggedCommand({colmap, "matches_importer", "--database_path", db.string(), "--match_list_path", pair_list.string(),
-                      "--match_type", "pairs", "--SiftMatching.use_gpu", "0", "--SiftMatching.num_threads", threads},
+                      "--match_type", "pairs", "--SiftMatching.use_gpu", "0", "--SiftMatching.num_threads", std::to_string(o.threads)},
                      log);
-  result.seconds["matching"] = Since(t);
+  result->seconds["matching"] = Since(t);
   {
     Database database(db);
     database.Query("SELECT pair_id, rows FROM two_view_geometries", [&](sqlite3_stmt* s) {
-      if (sqlite3_column_int(s, 1) > 0) ++result.verified_pairs;
+      if (sqlite3_column_int(s, 1) > 0) ++result->verified_pairs;
     });
   }
-
-  if (result.verified_pairs == 0)
-    throw InputError(scan.file, "none of the " + std::to_string(result.pairs) + " image pairs shares geometrically verified SIFT matches: "
+  if (result->verified_pairs == 0)
+    throw InputError(scan.file, "none of the " + std::to_string(result->pairs) + " image pairs shares geometrically verified SIFT matches: "
                                 "the images do not overlap (or carry no texture); nothing can be reconstructed");
+}
+
+}  // namespace
+
+SfmResult CalibratedSfm(const Scan& scan, const fs::path& image_root, const fs::path& work,
+                        const std::string& colmap, const SfmOptions& o) {
+  SfmResult result;
+  fs::remove_all(work);
+  fs::create_directories(work);
+  const fs::path db = work / "database.db";
+  const fs::path log = work / "colmap.log";
+
+  // Images, grouped by identical intrinsics so each group shares one COLMAP camera.
+  result.images = ListImages(scan, image_root);
+  std::map<std::string, FeatureGroup> groups;  // "MODEL params" -> group
+  for (size_t k = 0; k < result.images.size(); ++k) {
+    const RigCamera* camera = scan.rig->Find(result.images[k].camera);
+    const std::string key = std::string(CameraModelName(camera->model)) + " " + std::to_string(camera->width) + " " +
+                            std::to_string(camera->height) + " " + ParamsText(*camera->params);
+    groups[key].camera = camera;
+    groups[key].members.push_back(k);
+  }
+  std::vector<FeatureGroup> group_list;
+  for (const auto& [key, g] : groups) group_list.push_back(g);
+  std::map<std::string, int> camera_of;
+  ExtractFeatures(group_list, image_root, work, colmap, o, &result, &camera_of);
+  MatchNeighbouringHeights(scan, work, colmap, o, &result);
 
   // The known-pose model, with the database's ids.
   SparseModel known;
   for (const auto& [key, members] : groups) {
-    const int camera_id = camera_of.at(result.images[members.front()].name);
-    known.cameras[camera_id] = SparseCamera{camera_id, IntrinsicsOf(*group_camera[key])};
+    const int camera_id = camera_of.at(result.images[members.members.front()].name);
+    known.cameras[camera_id] = SparseCamera{camera_id, IntrinsicsOf(*members.camera)};
   }
   for (const auto& image : result.images) {
     SparseImage s;
@@ -285,7 +332,7 @@ SfmResult CalibratedSfm(const Scan& scan, const fs::path& image_root, const fs::
   fs::create_directories(work / "triangulated");
   fs::create_directories(work / "adjusted");
   fs::create_directories(work / "adjusted_text");
-  t = std::chrono::steady_clock::now();
+  auto t = std::chrono::steady_clock::now();
   try {
     RunLoggedCommand({colmap, "point_triangulator", "--database_path", db.string(), "--image_path", image_root.string(),
                       "--input_path", (work / "known").string(), "--output_path", (work / "triangulated").string()},
@@ -340,6 +387,153 @@ SfmResult CalibratedSfm(const Scan& scan, const fs::path& image_root, const fs::
     }
     image.registered = true;
   }
+  return result;
+}
+
+SfmResult UncalibratedSfm(const Scan& scan, const fs::path& image_root, const fs::path& work,
+                          const std::string& colmap, const SfmOptions& o) {
+  SfmResult result;
+  result.uncalibrated = true;
+  fs::remove_all(work);
+  fs::create_directories(work);
+  const fs::path db = work / "database.db";
+  const fs::path log = work / "colmap.log";
+
+  // One COLMAP camera per rig camera, shared by its images at every height: the mapper refines
+  // each camera's intrinsics from all of them.
+  result.images = ListImages(scan, image_root);
+  std::vector<FeatureGroup> groups;
+  bool all_params = true;
+  for (const auto& camera : scan.rig->cameras) {
+    FeatureGroup g;
+    g.camera = &camera;
+    for (size_t k = 0; k < result.images.size(); ++k)
+      if (result.images[k].camera == camera.name) g.members.push_back(k);
+    if (g.members.empty()) continue;
+    all_params = all_params && camera.params.has_value();
+    groups.push_back(g);
+  }
+  result.intrinsics_refined = !all_params;
+  std::map<std::string, int> camera_of;
+  ExtractFeatures(groups, image_root, work, colmap, o, &result, &camera_of);
+  MatchNeighbouringHeights(scan, work, colmap, o, &result);
+
+  // The incremental mapper; with the rig's params everywhere the intrinsics stay as given.
+  const fs::path mapped = work / "mapped";
+  fs::create_directories(mapped);
+  auto t = std::chrono::steady_clock::now();
+  std::vector<std::string> argv = {colmap, "mapper", "--database_path", db.string(), "--image_path", image_root.string(),
+                                   "--output_path", mapped.string(), "--Mapper.num_threads", std::to_string(o.threads),
+                                   "--Mapper.min_model_size", "2", "--Mapper.extract_colors", "0"};
+  if (all_params) {
+    for (const char* flag : {"--Mapper.ba_refine_focal_length", "--Mapper.ba_refine_extra_params", "--Mapper.ba_refine_principal_point"}) {
+      argv.push_back(flag);
+      argv.push_back("0");
+    }
+  }
+  RunLoggedCommand(argv, work / "mapper.log");
+  result.seconds["mapper"] = Since(t);
+
+  // Every model the mapper wrote (folders 0, 1, ...); the largest is kept.
+  std::vector<std::pair<int, SparseModel>> models;
+  for (const auto& entry : fs::directory_iterator(mapped)) {
+    const std::string name = entry.path().filename().string();
+    if (!entry.is_directory() || name.empty() || name.find_first_not_of("0123456789") != std::string::npos) continue;
+    const fs::path text = work / "mapped_text" / name;
+    fs::create_directories(text);
+    RunLoggedCommand({colmap, "model_converter", "--input_path", entry.path().string(), "--output_path", text.string(), "--output_type", "TXT"}, log);
+    models.push_back({std::stoi(name), ReadSparseModelText(text)});
+  }
+  if (models.empty())
+    throw InputError(scan.file, "COLMAP's mapper built no model from " + std::to_string(result.verified_pairs) + " verified image pair(s) (no initial pair "
+                                "with enough matches and triangulation angle): the images overlap too little or carry too little texture; "
+                                "nothing was reconstructed (see " + (work / "mapper.log").string() + ")");
+  std::sort(models.begin(), models.end(), [](const auto& a, const auto& b) {
+    if (a.second.images.size() != b.second.images.size()) return a.second.images.size() > b.second.images.size();
+    if (a.second.points.size() != b.second.points.size()) return a.second.points.size() > b.second.points.size();
+    return a.first < b.first;
+  });
+  SparseModel model = models.front().second;
+  std::map<int, int> other_model_of;  // image id -> mapper model index
+  for (size_t m = 1; m < models.size(); ++m) {
+    OtherModel other;
+    other.index = models[m].first;
+    other.points = models[m].second.points.size();
+    for (const auto& [id, image] : models[m].second.images) {
+      other.images.push_back(image.name);
+      other_model_of[id] = models[m].first;
+    }
+    spdlog::warn("COLMAP's mapper also built model {} of {} image(s), not tied to the kept one ({} images); its images are not used",
+                 other.index, other.images.size(), model.images.size());
+    result.other_models.push_back(other);
+  }
+
+  std::vector<AlignmentImage> align;
+  std::vector<size_t> registered;
+  for (size_t k = 0; k < result.images.size(); ++k) {
+    SfmImage& image = result.images[k];
+    const auto it = model.images.find(image.image_id);
+    if (it == model.images.end()) {
+      image.reason = other_model_of.count(image.image_id)
+                         ? "registered only in the mapper's model " + std::to_string(other_model_of[image.image_id]) +
+                               ", which shares no image with the kept (largest) model"
+                         : "not registered by COLMAP's mapper (" + std::to_string(image.features) + " SIFT features; too few verified matches to the model)";
+      continue;
+    }
+    const SparseImage& s = it->second;
+    image.triangulated = static_cast<int>(std::count_if(s.point3d_ids.begin(), s.point3d_ids.end(), [](int64_t id) { return id >= 0; }));
+    if (image.triangulated < o.min_triangulated) {
+      std::ostringstream why;
+      why << image.features << " SIFT features, " << image.triangulated << " triangulated (fewer than pod.sfm.min_triangulated = "
+          << o.min_triangulated << "): too little texture or overlap with the other images";
+      image.reason = why.str();
+      continue;
+    }
+    image.registered = true;
+    registered.push_back(k);
+    align.push_back({image.capture, image.camera, s.WorldFromCamera()});
+  }
+  if (registered.size() < 2)
+    throw InputError(scan.file, "only " + std::to_string(registered.size()) + " of " + std::to_string(result.images.size()) +
+                                    " images registered in COLMAP's mapper model (" + std::to_string(model.points.size()) +
+                                    " points): two are needed; the images overlap too little or carry too little texture; nothing was reconstructed");
+
+  // Metric world frame from the scan's cues.
+  t = std::chrono::steady_clock::now();
+  result.alignment = AlignToWorld(scan, align);
+  for (const auto& cue : result.alignment.scale_cues) {
+    const double disagreement = std::abs(cue.scale / result.alignment.world_from_sfm.scale - 1.0);
+    if (result.alignment.scale_rms_relative > o.max_scale_residual || disagreement > o.max_scale_residual) {
+      std::ostringstream why;
+      why.precision(3);
+      why << "scan '" << scan.scan_id << "': the scale cues of the uncalibrated reconstruction disagree: RMS relative residual "
+          << 100 * result.alignment.scale_rms_relative << " %, cue " << cue.name << " off the combined scale by " << 100 * disagreement
+          << " % (limit reconstruct.pod.sfm.max_scale_residual = " << 100 * o.max_scale_residual
+          << " %): arm_height_m/world_from_pod or pod_from_camera do not match the images; a cloud of doubtful scale is not written";
+      throw InputError(scan.file, why.str());
+    }
+  }
+  const Similarity& sim = result.alignment.world_from_sfm;
+  for (auto& [id, image] : model.images) image.SetWorldFromCamera(sim.ApplyToPose(image.WorldFromCamera()));
+  for (auto& [id, point] : model.points) point.xyz = sim.Apply(point.xyz);
+  result.seconds["alignment"] = Since(t);
+  for (size_t k : registered) {
+    SfmImage& image = result.images[k];
+    image.refined_world_from_camera = model.images.at(image.image_id).WorldFromCamera();
+    if (image.has_nominal) {
+      const Eigen::Matrix4d delta = image.nominal_world_from_camera.inverse() * image.refined_world_from_camera;
+      image.moved_mm = 1000.0 * (image.refined_world_from_camera.topRightCorner<3, 1>() - image.nominal_world_from_camera.topRightCorner<3, 1>()).norm();
+      image.turned_deg = Eigen::AngleAxisd(Eigen::Matrix3d(delta.topLeftCorner<3, 3>())).angle() * 180.0 / 3.14159265358979323846;
+    } else {
+      // No nominal pose to compare with: the aligned pose is the only one there is.
+      image.nominal_world_from_camera = image.refined_world_from_camera;
+    }
+  }
+  spdlog::info("uncalibrated SfM: {} of {} images registered, scale {:.6g} m/unit fixed by {} cue(s) (RMS residual {:.3f} %), gravity by {}",
+               registered.size(), result.images.size(), sim.scale, result.alignment.scale_cues.size(),
+               100 * result.alignment.scale_rms_relative, result.alignment.gravity_cue);
+  result.model = model;
+  result.rig_model = model;
   return result;
 }
 

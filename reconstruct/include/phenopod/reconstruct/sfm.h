@@ -3,7 +3,9 @@
 // (CPU only: every SIFT step gets use_gpu 0): SIFT with the rig's fixed intrinsics, matching of a
 // pair list restricted to the same and the neighbouring arm heights (never exhaustive), a model
 // with the known poses and the image ids COLMAP's database assigned, point_triangulator, then
-// bundle_adjuster with the intrinsics fixed.
+// bundle_adjuster with the intrinsics fixed. Uncalibrated rigs (no params or no pod_from_camera)
+// go through COLMAP's incremental mapper on the same pair list instead, and the model is then put
+// into the metric world frame from the scan's cues (metric_alignment.h).
 
 #include <filesystem>
 #include <map>
@@ -16,6 +18,7 @@
 #include "phenopod/core/json_io.h"
 #include "phenopod/core/scan.h"
 #include "phenopod/reconstruct/colmap_model.h"
+#include "phenopod/reconstruct/metric_alignment.h"
 
 namespace phenopod {
 
@@ -32,7 +35,10 @@ struct SfmOptions {
   CrossHeightPairs cross_height = CrossHeightPairs::kSameCamera;
   int min_triangulated = 40;          // an image with fewer triangulated features is unregistered
   bool refine_poses = false;          // dense stage uses the bundle-adjusted poses (else the rig's)
-  int threads = 2;                    // COLMAP's SIFT and matching threads
+  int threads = 2;                    // COLMAP's SIFT, matching and mapper threads
+  // Uncalibrated mode: the scale cues' RMS relative residual above which the scale is refused
+  // (the cues disagree: a wrong arm_height_m, a rig that changed, or a broken reconstruction).
+  double max_scale_residual = 0.02;
 
   void Declare(OptionSet& s);
   void Check() const;
@@ -50,14 +56,26 @@ struct SfmImage {
   int triangulated = 0;
   bool registered = false;
   std::string reason;      // why not registered
+  bool has_nominal = false;  // the rig and the capture give a nominal pose (always when calibrated)
   double moved_mm = 0;     // refined vs nominal camera centre 
   double turned_deg = 0;   // refined vs nominal orientation
 };
 
+// A model of COLMAP's mapper other than the one kept (uncalibrated mode).
+struct OtherModel {
+  int index = 0;  // the mapper's output folder number
+  std::vector<std::string> images;
+  size_t points = 0;
+};
+
 struct SfmResult {
+  bool uncalibrated = false;
   std::vector<SfmImage> images;
-  SparseModel model;        // after bundle adjustment, ids as in the database
-  SparseModel rig_model;    // the rig's poses with the points triangulated from them
+  SparseModel model;        // after bundle adjustment (uncalibrated: the mapper's, aligned), ids as in the database
+  SparseModel rig_model;    // the rig's poses with the points triangulated from them (uncalibrated: = model)
+  MetricAlignment alignment;          // uncalibrated: how the mapper's model was made metric
+  std::vector<OtherModel> other_models;  // uncalibrated: the mapper's smaller models, not used
+  bool intrinsics_refined = false;    // uncalibrated: the mapper refined focal length and distortion
   std::map<std::string, double> seconds;  // per step
   size_t pairs = 0, verified_pairs = 0;
   double ba_initial_px = 0, ba_final_px = 0;
@@ -70,6 +88,15 @@ struct SfmResult {
 SfmResult CalibratedSfm(const Scan& scan, const std::filesystem::path& image_root,
                         const std::filesystem::path& work, const std::string& colmap_binary,
                         const SfmOptions& options);
+
+// The uncalibrated mode: SIFT with one COLMAP camera per rig camera (shared across captures; the
+// rig's params as the start, and kept fixed when every camera has them), the same pair list,
+// COLMAP's mapper (the largest model is kept, the others reported), then AlignToWorld. The images
+// of the model carry the aligned poses as refined_world_from_camera; the model's intrinsics are
+// the mapper's. InputError when fewer than two images register, or no cue fixes the scale.
+SfmResult UncalibratedSfm(const Scan& scan, const std::filesystem::path& image_root,
+                          const std::filesystem::path& work, const std::string& colmap_binary,
+                          const SfmOptions& options);
 
 // The nominal pose of a pod camera: world_from_pod * pod_from_camera. A capture without
 // world_from_pod but with arm_height_m gets the default mount (pod looking along +y, its y axis
