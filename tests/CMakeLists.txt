@@ -137,3 +137,9 @@ phenopod_add_test(phenotype_tests
 add_test(NAME phenotype_end_to_end
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/phenotype_end_to_end.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
 set_tests_properties(phenotype_end_to_end PROPERTIES TIMEOUT 300)
+
+# The uncalibrated pod mode (COLMAP mapper, metric from the rig baseline) on a small simulated
+# scan, and the no-scale-cue error.
+add_test(NAME pod_uncalibrated_end_to_end
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/pod_uncalibrated.sh ${CMAKE_BINARY_DIR}/bin)
+set_tests_properties(pod_uncalibrated_end_to_end PROPERTIES TIMEOUT 600)

@@ -93,8 +93,10 @@ Json MetricAlignment::ToJson() const {
     fixed_by.push_back(c.name);
   }
   const Eigen::Quaterniond q(world_from_sfm.rotation);
+  Json gravity = {{"fixed_by", gravity_cue}, {"residual_deg", gravity_residual_deg}};
+  if (mean_image_down_deg >= 0) gravity["mean_image_down_vs_pod_down_deg"] = mean_image_down_deg;
   return {{"scale", {{"value", world_from_sfm.scale}, {"fixed_by", fixed_by}, {"rms_relative", scale_rms_relative}, {"cues", cues}}},
-          {"gravity", {{"fixed_by", gravity_cue}, {"residual_deg", gravity_residual_deg}}},
+          {"gravity", gravity},
           {"heading", {{"fixed_by", heading_cue}}},
           {"origin", {{"fixed_by", origin_cue}, {"rms_m", origin_rms_m}}},
           {"world_from_sfm", {{"scale", world_from_sfm.scale}, {"rotation_qwxyz", {q.w(), q.x(), q.y(), q.z()}},
@@ -180,17 +182,18 @@ MetricAlignment AlignToWorld(const Scan& scan, const std::vector<AlignmentImage>
   all.insert(all.end(), motion.begin(), motion.end());
   const double s = ScaleOf(all);
   if (!(s > 0) || !std::isfinite(s)) throw InputError(scan.file, "scan '" + scan.scan_id + "': the SfM camera centres coincide; the scale cannot be fixed");
+  // Relative to the RMS metric distance (not per pair): a 1 mm error on a 4 cm baseline is the
+  // SfM's noise, not a wrong scale, and weighs as little as it does in the least squares.
   auto residuals = [&](const std::vector<Pair>& pairs, ScaleCue* cue) {
-    double sum = 0, sum_m = 0, max = 0;
+    double sum_metric = 0, sum_m = 0, max = 0;
     for (const auto& p : pairs) {
-      const double r = (s * p.sfm - p.metric) / p.metric;
-      sum += r * r;
+      sum_metric += p.metric * p.metric;
       sum_m += (s * p.sfm - p.metric) * (s * p.sfm - p.metric);
-      max = std::max(max, std::abs(r));
+      max = std::max(max, std::abs((s * p.sfm - p.metric) / p.metric));
     }
     cue->pairs = pairs.size();
     cue->scale = ScaleOf(pairs);
-    cue->rms_relative = std::sqrt(sum / pairs.size());
+    cue->rms_relative = std::sqrt(sum_m / sum_metric);
     cue->rms_m = std::sqrt(sum_m / pairs.size());
     cue->max_relative = max;
   };
@@ -263,6 +266,15 @@ MetricAlignment AlignToWorld(const Scan& scan, const std::vector<AlignmentImage>
     for (const auto& m : motions) sq += std::pow(AngleDeg(Eigen::Vector3d(rotation * m.sfm), m.world), 2);
     out.gravity_residual_deg = std::sqrt(sq / motions.size());
     out.gravity_cue = "arm_motion";
+    Eigen::Vector3d down_sfm = Eigen::Vector3d::Zero(), down_world = Eigen::Vector3d::Zero();
+    for (size_t k = 0; k < by_capture.size(); ++k) {
+      if (!pod[k]) continue;
+      for (const auto& [camera, i] : by_capture[k]) {
+        down_sfm += images[i].sfm_world_from_camera.topLeftCorner<3, 3>().col(1);
+        down_world += pod[k]->topLeftCorner<3, 3>().col(1);
+      }
+    }
+    out.mean_image_down_deg = AngleDeg(Eigen::Vector3d(rotation * down_sfm), down_world);
     out.heading_cue = "mean_optical_axis";
     out.assumptions.push_back("heading: the rig's cameras look, on average, along the pod's forward (z) axis");
   }

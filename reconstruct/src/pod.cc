@@ -14,6 +14,7 @@
 #include "phenopod/core/logging.h"
 #include "phenopod/core/parallel.h"
 #include "phenopod/core/ply.h"
+#include "phenopod/reconstruct/metric_alignment.h"
 
 namespace phenopod {
 namespace fs = std::filesystem;
@@ -99,6 +100,22 @@ MvsView Undistort(const cv::Mat& grey8, const CameraIntrinsics& camera, double s
 
 void CheckPodScan(const Scan& scan) {
   const bool calibrated = scan.rig->calibrated();
+  if (!calibrated) {
+    // Known before any work: without a rig baseline and without arm motion nothing can make the
+    // mapper's reconstruction metric (metric_alignment.h).
+    const bool baseline = std::count_if(scan.rig->cameras.begin(), scan.rig->cameras.end(),
+                                        [](const RigCamera& c) { return c.pod_from_camera.has_value(); }) >= 2;
+    std::vector<Eigen::Vector3d> positions;
+    for (const auto& capture : scan.captures)
+      if (const auto pod = CaptureWorldFromPod(capture)) positions.push_back(pod->topRightCorner<3, 1>());
+    bool motion = false;
+    for (const auto& p : positions) motion = motion || (p - positions.front()).norm() > 1e-4;
+    if (!baseline && !motion)
+      throw InputError(scan.file, "scan '" + scan.scan_id + "': no cue can fix the metric scale of the uncalibrated reconstruction: " +
+                                      scan.rig->file.filename().string() + " has no pod_from_camera (no known baseline) and the " +
+                                      std::to_string(scan.captures.size()) + " capture(s) are at one arm position (no arm motion); "
+                                      "a cloud of unknown scale is not written. Give the rig's pod_from_camera, or scan at two or more arm heights");
+  }
   for (const auto& capture : scan.captures) {
     if (!capture.world_from_pod && !capture.arm_height_m)
       throw InputError(scan.file, "capture '" + capture.id + "' has neither world_from_pod nor arm_height_m: " +

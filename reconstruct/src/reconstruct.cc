@@ -120,6 +120,8 @@ void RunSgbmBaseline(const ReconstructRequest& request) {
   const Scan scan = LoadScan(request.scan);
   if (scan.kind != ScanKind::kPod) throw UsageError("the SGBM baseline is for pod scans; " + scan.file.string() + " is " + ScanKindName(scan.kind));
   CheckPodScan(scan);
+  if (!scan.rig->calibrated())
+    throw InputError(scan.rig->file, "the SGBM baseline rectifies a calibrated stereo pair; this rig lacks params or pod_from_camera");
   StageSpec spec;
   spec.name = "reconstruct";
   spec.out_dir = request.work / "reconstruct";

@@ -10,6 +10,7 @@
 #include <cmath>
 #include <fcntl.h>
 #include <fstream>
+#include <optional>
 #include <regex>
 #include <set>
 #include <sstream>
@@ -31,6 +32,10 @@ void SfmOptions::Declare(OptionSet& s) {
   s.Add("pod.sfm.min_triangulated", &min_triangulated, "an image with fewer triangulated features is not registered", InRange(1, 100000));
   s.Add("pod.sfm.refine_poses", &refine_poses, "the dense stage uses the bundle-adjusted poses instead of the rig's");
   s.Add("pod.sfm.threads", &threads, "threads of COLMAP's SIFT extraction, matching and mapper", InRange(1, 256));
+  s.AddChoice("pod.sfm.mapper_camera_model", &mapper_camera_model,
+              {{"SIMPLE_PINHOLE", CameraModel::kSimplePinhole}, {"PINHOLE", CameraModel::kPinhole},
+               {"SIMPLE_RADIAL", CameraModel::kSimpleRadial}, {"RADIAL", CameraModel::kRadial}, {"OPENCV", CameraModel::kOpenCV}},
+              "uncalibrated rigs without params: the camera model COLMAP's mapper starts from (then refined in the rig's model)");
   s.Add("pod.sfm.max_scale_residual", &max_scale_residual,
         "uncalibrated rigs: refuse the scale when its cues' RMS relative residual is above this", InRange(0.0001, 1.0));
 }
@@ -74,10 +79,9 @@ Json SfmResult::Figures() const {
     Json others = Json::array();
     for (const auto& m : other_models) others.push_back({{"model", m.index}, {"images", m.images}, {"points3d", m.points}});
     out["other_models"] = others;
-  } else {
-    out["ba_initial_cost_px"] = ba_initial_px;
-    out["ba_final_cost_px"] = ba_final_px;
   }
+  out["ba_initial_cost_px"] = ba_initial_px;
+  out["ba_final_cost_px"] = ba_final_px;
   return out;
 }
 
@@ -116,6 +120,29 @@ void RunLoggedCommand(const std::vector<std::string>& argv, const fs::path& log)
   throw InternalError("'" + argv.front() + " " + (argv.size() > 1 ? argv[1] : "") + "' failed (" +
                       (WIFEXITED(status) ? "exit " + std::to_string(WEXITSTATUS(status)) : "killed by a signal") +
                       "); the end of " + log.string() + ":" + tail);
+}
+
+CameraIntrinsics ConvertIntrinsics(const CameraIntrinsics& from, CameraModel to) {
+  double k1 = 0, k2 = 0, p1 = 0, p2 = 0;
+  switch (from.model) {
+    case CameraModel::kSimpleRadial: k1 = from.params.at(3); break;
+    case CameraModel::kRadial: k1 = from.params.at(3); k2 = from.params.at(4); break;
+    case CameraModel::kOpenCV: k1 = from.params.at(4); k2 = from.params.at(5); p1 = from.params.at(6); p2 = from.params.at(7); break;
+    default: break;
+  }
+  CameraIntrinsics out;
+  out.model = to;
+  out.width = from.width;
+  out.height = from.height;
+  const double f = 0.5 * (from.fx() + from.fy());
+  switch (to) {
+    case CameraModel::kSimplePinhole: out.params = {f, from.cx(), from.cy()}; break;
+    case CameraModel::kPinhole: out.params = {from.fx(), from.fy(), from.cx(), from.cy()}; break;
+    case CameraModel::kSimpleRadial: out.params = {f, from.cx(), from.cy(), k1}; break;
+    case CameraModel::kRadial: out.params = {f, from.cx(), from.cy(), k1, k2}; break;
+    case CameraModel::kOpenCV: out.params = {from.fx(), from.fy(), from.cx(), from.cy(), k1, k2, p1, p2}; break;
+  }
+  return out;
 }
 
 Eigen::Matrix4d PodWorldFromCamera(const Capture& capture, const RigCamera& camera) {
@@ -200,6 +227,7 @@ std::vector<SfmImage> ListImages(const Scan& scan, const fs::path& image_root) {
 struct FeatureGroup {
   const RigCamera* camera = nullptr;
   std::vector<size_t> members;
+  std::optional<CameraModel> model;  // instead of the rig's (uncalibrated camera without params)
 };
 
 // SIFT for every group (one feature_extractor run each, single_camera), then the image and
@@ -217,11 +245,12 @@ void ExtractFeatures(const std::vector<FeatureGroup>& groups, const fs::path& im
       for (size_t m : group.members) out << result->images[m].name << "\n";
     }
     std::vector<std::string> argv = {colmap, "feature_extractor", "--database_path", db.string(), "--image_path", image_root.string(),
-                                     "--image_list_path", list.string(), "--ImageReader.camera_model", CameraModelName(group.camera->model),
+                                     "--image_list_path", list.string(), "--ImageReader.camera_model",
+                                     CameraModelName(group.model ? *group.model : group.camera->model),
                                      "--ImageReader.single_camera", "1",
                                      "--SiftExtraction.use_gpu", "0", "--SiftExtraction.num_threads", std::to_string(o.threads),
                                      "--SiftExtraction.max_num_features", std::to_string(o.max_features)};
-    if (group.camera->params) {
+    if (group.camera->params && !group.model) {
       argv.push_back("--ImageReader.camera_params");
       argv.push_back(ParamsText(*group.camera->params));
     }
@@ -414,6 +443,10 @@ SfmResult UncalibratedSfm(const Scan& scan, const fs::path& image_root, const fs
     groups.push_back(g);
   }
   result.intrinsics_refined = !all_params;
+  // Without params everywhere every camera starts from the simpler model (a camera with params
+  // would otherwise keep a different model from the others; its params are dropped).
+  if (!all_params)
+    for (auto& g : groups) g.model = o.mapper_camera_model;
   std::map<std::string, int> camera_of;
   ExtractFeatures(groups, image_root, work, colmap, o, &result, &camera_of);
   MatchNeighbouringHeights(scan, work, colmap, o, &result);
@@ -454,6 +487,37 @@ SfmResult UncalibratedSfm(const Scan& scan, const fs::path& image_root, const fs
     return a.first < b.first;
   });
   SparseModel model = models.front().second;
+  if (!all_params) {
+    // Refine each camera in the rig's own model, starting from the mapper's simpler one.
+    bool converted = false;
+    for (auto& [id, camera] : model.cameras) {
+      const RigCamera* rig_camera = nullptr;
+      for (const auto& [image_id, image] : model.images)
+        if (image.camera_id == id)
+          for (const auto& i : result.images)
+            if (i.image_id == image_id) rig_camera = scan.rig->Find(i.camera);
+      if (rig_camera && rig_camera->model != camera.intrinsics.model) {
+        camera.intrinsics = ConvertIntrinsics(camera.intrinsics, rig_camera->model);
+        converted = true;
+      }
+    }
+    if (converted) {
+      t = std::chrono::steady_clock::now();
+      const fs::path in = work / "mapped_rig_model", adjusted = work / "refined", text = work / "refined_text";
+      WriteSparseModelText(in, model);
+      fs::create_directories(adjusted);
+      fs::create_directories(text);
+      RunLoggedCommand({colmap, "bundle_adjuster", "--input_path", in.string(), "--output_path", adjusted.string(),
+                        "--BundleAdjustment.refine_focal_length", "1", "--BundleAdjustment.refine_principal_point", "0",
+                        "--BundleAdjustment.refine_extra_params", "1"},
+                       work / "bundle_adjuster.log");
+      RunLoggedCommand({colmap, "model_converter", "--input_path", adjusted.string(), "--output_path", text.string(), "--output_type", "TXT"}, log);
+      model = ReadSparseModelText(text);
+      result.ba_initial_px = ParseBaCost(work / "bundle_adjuster.log", "Initial");
+      result.ba_final_px = ParseBaCost(work / "bundle_adjuster.log", "Final");
+      result.seconds["bundle_adjustment"] = Since(t);
+    }
+  }
   std::map<int, int> other_model_of;  // image id -> mapper model index
   for (size_t m = 1; m < models.size(); ++m) {
     OtherModel other;

@@ -7,8 +7,8 @@
 // Scale: each cue gives pairs of distances, one in the SfM frame and one in metres: the distance
 // between two cameras of one capture against the same two in pod_from_camera ("rig_baseline"),
 // and the distance one camera travelled between two captures against the arm's travel
-// ("arm_motion"). The scale is their least-squares ratio; the residual is the RMS of the relative
-// distance errors. No cue: InputError (a non-metric cloud must never look complete).
+// ("arm_motion"). The scale is their least-squares ratio; the residual is the RMS distance
+// error over the RMS distance. No cue: InputError (a non-metric cloud must never look complete).
 // Rotation: with pod_from_camera known, the mean of the rotations the rig predicts
 // ("rig_orientation"); else gravity from the direction of the arm motion and the heading from
 // the cameras' mean optical axis, which on the field pod is the pod's forward (z) axis.
@@ -51,8 +51,8 @@ struct ScaleCue {
   std::string name;         // "rig_baseline" or "arm_motion"
   size_t pairs = 0;         // distance pairs used
   double scale = 0;         // metres per SfM unit from this cue alone
-  double rms_relative = 0;  // RMS of (scale * d_sfm - d_m) / d_m with the combined scale
-  double max_relative = 0;
+  double rms_relative = 0;  // RMS of (scale * d_sfm - d_m) over the RMS of d_m, combined scale
+  double max_relative = 0;  // the largest |scale * d_sfm - d_m| / d_m of one pair
   double rms_m = 0;         // the same in metres
 };
 
@@ -62,6 +62,10 @@ struct MetricAlignment {
   double scale_rms_relative = 0;     // over every pair of every cue, with the combined scale
   std::string gravity_cue;           // "rig_orientation" or "arm_motion"
   double gravity_residual_deg = 0;   // RMS angle between predicted and aligned directions/rotations
+  // Arm-motion gravity only: the angle between the aligned cameras' mean image-down axis and the
+  // pod's down (y) axis; a check, not a cue (it is 0 for a rig whose cameras are mounted upright
+  // on average, like the field pod). Negative when not computed.
+  double mean_image_down_deg = -1;
   std::string heading_cue;           // "rig_orientation" or "mean_optical_axis"
   std::string origin_cue;            // "world_from_pod" or "arm_height_m"
   double origin_rms_m = 0;           // camera centres against the rig (or the rig's consistency)

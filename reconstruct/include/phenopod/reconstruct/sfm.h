@@ -39,6 +39,12 @@ struct SfmOptions {
   // Uncalibrated mode: the scale cues' RMS relative residual above which the scale is refused
   // (the cues disagree: a wrong arm_height_m, a rig that changed, or a broken reconstruction).
   double max_scale_residual = 0.02;
+  // Uncalibrated intrinsics: the mapper starts from this simpler model, then a bundle
+  // adjustment refines the rig's own model from the mapper's result. Measured on the pod sample
+  // (docs/reconstruct-pod.md): the rig's OPENCV with no prior registered 6 of 20 images;
+  // SIMPLE_RADIAL all 20 but focal 2.5 % off and scale 0.9 % off; RADIAL all 20, focal 0.1 %,
+  // scale 0.4 %.
+  CameraModel mapper_camera_model = CameraModel::kRadial;
 
   void Declare(OptionSet& s);
   void Check() const;
@@ -97,6 +103,10 @@ SfmResult CalibratedSfm(const Scan& scan, const std::filesystem::path& image_roo
 SfmResult UncalibratedSfm(const Scan& scan, const std::filesystem::path& image_root,
                           const std::filesystem::path& work, const std::string& colmap_binary,
                           const SfmOptions& options);
+
+// The intrinsics converted to another model: focal lengths, principal point and the radial terms
+// k1, k2 carry over, what the target lacks is dropped, what the source lacks is zero.
+CameraIntrinsics ConvertIntrinsics(const CameraIntrinsics& from, CameraModel to);
 
 // The nominal pose of a pod camera: world_from_pod * pod_from_camera. A capture without
 // world_from_pod but with arm_height_m gets the default mount (pod looking along +y, its y axis
