@@ -1,5 +1,6 @@
 #pragma once
-// The sensor-pod method of reconstruct: calibrated-rig SfM through COLMAP (sfm.h), our CPU
+// The sensor-pod method of reconstruct: calibrated-rig SfM through COLMAP, or for uncalibrated
+// rigs COLMAP's mapper made metric from the scan's cues (sfm.h, metric_alignment.h), our CPU
 // PatchMatch MVS on undistorted images at a reduced scale (patch_match.h), and fusion with
 // cleanup (fusion.h). docs/reconstruct-pod.md describes the options and the measured figures.
 
