@@ -53,6 +53,7 @@ phenopod_add_test(simulate_tests
 phenopod_add_test(reconstruct_tests
   SOURCES
     unit/colmap_model_test.cc
+    unit/metric_alignment_test.cc
     unit/patch_match_test.cc
     unit/turntable_test.cc
   DEPENDS phenopod_reconstruct phenopod_simulate)
@@ -136,3 +137,9 @@ phenopod_add_test(phenotype_tests
 add_test(NAME phenotype_end_to_end
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/phenotype_end_to_end.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
 set_tests_properties(phenotype_end_to_end PROPERTIES TIMEOUT 300)
+
+# The uncalibrated pod mode (COLMAP mapper, metric from the rig baseline) on a small simulated
+# scan, and the no-scale-cue error.
+add_test(NAME pod_uncalibrated_end_to_end
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/pod_uncalibrated.sh ${CMAKE_BINARY_DIR}/bin)
+set_tests_properties(pod_uncalibrated_end_to_end PROPERTIES TIMEOUT 600)
