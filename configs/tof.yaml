@@ -3,7 +3,8 @@
 # mm, amplitude gradients in 8-bit amplitude (intensity * 255 / amplitude_full_scale), API in
 # [0, 1], N_C a count of neighbours within neighbour_radius_m. Keys marked "ours" in
 # docs/crop-weed.md go beyond the paper; setting them to their "paper" value restores it:
-# min_crop_height_m: 0, broccoli.min_plant_area_cm2: 0, broccoli.flood_into_core: true.
+# min_crop_height_m: 0, broccoli.min_plant_area_cm2: 0, broccoli.flood_into_core: true,
+# track_frames: 0 (per-frame decisions only).
 #   segment crop --in WORK --config configs/tof.yaml
 segment:
   crop:
@@ -16,6 +17,7 @@ segment:
       flood_into_core: false
       min_plant_area_cm2: 60.0
       min_plant_points: 100
+      min_track_area_cm2: 150.0
       min_region_points: 30
       min_region_px: 20
       opening_px: 3
@@ -63,5 +65,8 @@ segment:
     neighbour_radius_m: 0.01
     saturation_amplitude: 250.0
     skip_bad_frames: true
+    track_frames: 3
+    track_max_depth_m: 0.03
+    track_min_overlap: 0.3
     weed_min_height_m: 0.03
     write_clouds: true

@@ -60,6 +60,7 @@ void BroccoliOptions::Declare(OptionSet& s) {
   s.Add(p + "dam_mm", &dam_mm, "step 6: flood climbs at most this per pixel step, mm", AtLeast(0.0));
   s.Add(p + "min_plant_points", &min_plant_points, "step 6: 3-D regions below this are removed", AtLeast(1));
   s.Add(p + "min_plant_area_cm2", &min_plant_area_cm2, "crop components with a smaller top-view area (not cut by the image edge) are weeds, cm2 (0: the paper)", AtLeast(0.0));
+  s.Add(p + "min_track_area_cm2", &min_track_area_cm2, "a track (a crop object linked through frames) whose largest top-view area is smaller is weed, cm2 (0: off)", AtLeast(0.0));
   s.Add(p + "flood_into_core", &flood_into_core, "step 6: the flood may cover S14 too (the paper; false: S14 stays dry)");
 }
 
@@ -78,6 +79,9 @@ void CropOptions::Declare(OptionSet& s) {
   s.Add("crop.min_detection_px", &min_detection_px, "crop components below this many pixels are not detections", AtLeast(1.0));
   s.Add("crop.broccoli_merge_m", &broccoli_merge_m, "broccoli detections closer than this are one plant, m", GreaterThan(0.0));
   s.Add("crop.greenbean_merge_m", &greenbean_merge_m, "green-bean detections closer than this are one canopy cluster, m", GreaterThan(0.0));
+  s.Add("crop.track_frames", &track_frames, "link crop components through this many following frames (0: per-frame decisions only)", InRange(0, 50));
+  s.Add("crop.track_min_overlap", &track_min_overlap, "share of a component's projected points that must land on one component of another frame to link them", InRange(0.01, 1.0));
+  s.Add("crop.track_max_depth_m", &track_max_depth_m, "a projected point lands on a pixel whose measured depth is within this, m", GreaterThan(0.0));
   s.Add("crop.skip_bad_frames", &skip_bad_frames, "skip and list bad frames (false: the first bad frame is exit 3)");
   s.Add("crop.max_skipped_fraction", &max_skipped_fraction, "more skipped frames than this fraction is exit 3", InRange(0.0, 1.0));
   s.Add("crop.write_clouds", &write_clouds, "write <capture>.labels.pcd (labelled organized cloud)");

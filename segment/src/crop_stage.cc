@@ -274,6 +274,28 @@ void RunCropStage(const CropRequest& q) {
       res.error = e.what();
     }
   });
+  // Across frames: the pass's frames in capture order, linked by the cart motion.
+  {
+    std::vector<PassFrame> pass;
+    double focal = 0;
+    for (auto& res : results)
+      if (res.ok) {
+        pass.push_back({&res.frame, &res.r, res.pose});
+        focal = std::max(focal, res.r.focal_px);
+      }
+    PinholeIntrinsics k{focal, focal, o.frame_width / 2.0, o.frame_height / 2.0};
+    // The rig's pinhole, when the scan has one, rather than the focal estimated from the cloud.
+    if (scan.rig && scan.rig->cameras.size() == 1 && scan.rig->cameras[0].params) {
+      const RigCamera& cam = scan.rig->cameras[0];
+      const std::vector<double>& p = *cam.params;
+      if (cam.model == CameraModel::kPinhole && p.size() == 4) k = {p[0], p[1], p[2], p[3]};
+      else if (cam.model == CameraModel::kSimplePinhole && p.size() == 3) k = {p[0], p[0], p[1], p[2]};
+    }
+    if (!pass.empty() && k.fx > 0) {
+      const TrackSummary t = ConfirmAcrossFrames(pass, crop, k, o);
+      spdlog::info("across frames: {} tracks, {} components relabelled weed", t.tracks, t.rejected_components);
+    }
+  }
   std::vector<Detection> detections;
   std::ostringstream frames_csv, det_csv;
   frames_csv << "frame,status,crop_px,weed_px,soil_px,invalid_px,detections,ms,message\n";

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <map>
+#include <opencv2/imgproc.hpp>
 #include <opencv2/imgcodecs.hpp>
 
 #include "phenopod/core/pcd.h"
@@ -18,6 +19,7 @@ struct PassFigures {
   double precision = 0, recall = 0;   // crop pixels, %
   double instance_rate = 0;           // plants (broccoli) or leaves (green bean) >= 50 % crop, %
   int instances = 0;
+  double false_frame_pct = 0;         // frames with a false detection, %
   std::vector<PlantRow> rows;
 };
 
@@ -34,10 +36,22 @@ PassFigures RunPass(sim::TofCrop sim_crop, Crop crop, uint64_t seed, double row_
   double tp = 0, fp = 0, fn = 0;
   std::map<int, std::pair<int, int>> best;  // instance -> (pixels, crop pixels) in its best view
   std::vector<Detection> detections;
+  std::vector<Frame> frames(scan.captures.size());
+  std::vector<FrameResult> results(scan.captures.size());
+  std::vector<PassFrame> pass;
   for (size_t c = 0; c < scan.captures.size(); ++c) {
-    const Frame frame = FrameFromCloud(ReadPcd(scan.captures[c].cloud), scan.captures[c].cloud, o);
-    const Eigen::Matrix4d pose = CapturePose(scan, c);
-    const FrameResult r = ProcessFrame(frame, crop, pose, o);
+    frames[c] = FrameFromCloud(ReadPcd(scan.captures[c].cloud), scan.captures[c].cloud, o);
+    results[c] = ProcessFrame(frames[c], crop, CapturePose(scan, c), o);
+    for (size_t i = 0; i < frames[c].size(); ++i) frames[c].valid[i] = results[c].labels[i] != 0;
+    pass.push_back({&frames[c], &results[c], CapturePose(scan, c)});
+  }
+  // Across frames, with the rig's pinhole (the stage's default path).
+  const auto& params = *scan.rig->cameras.at(0).params;
+  ConfirmAcrossFrames(pass, crop, {params[0], params[1], params[2], params[3]}, o);
+  int false_frames = 0;
+  for (size_t c = 0; c < scan.captures.size(); ++c) {
+    const Frame& frame = frames[c];
+    const FrameResult& r = results[c];
     const cv::Mat gl = cv::imread((dir.path() / "scan/gt" / (scan.captures[c].id + ".labels.png")).string(), cv::IMREAD_UNCHANGED);
     const cv::Mat gi = cv::imread((dir.path() / "scan/gt" / (scan.captures[c].id + ".instances.png")).string(), cv::IMREAD_UNCHANGED);
     std::map<int, std::pair<int, int>> view;
@@ -54,9 +68,21 @@ PassFigures RunPass(sim::TofCrop sim_crop, Crop crop, uint64_t seed, double row_
     }
     for (const auto& kv : view)
       if (kv.second.first > best[kv.first].first) best[kv.first] = kv.second;
-    Frame valid = frame;
-    for (size_t i = 0; i < valid.size(); ++i) valid.valid[i] = r.labels[i] != 0;
-    for (auto d : FindDetections(valid, r, pose, o)) {
+    // A frame with a false detection: a crop component of min_detection_px or more that is
+    // mostly not crop in the ground truth (crop-evaluate's rule).
+    cv::Mat pred(frame.height, frame.width, CV_8U, const_cast<uint8_t*>(r.labels.data())), lab;
+    const int count = cv::connectedComponents(pred == 6, lab, 8, CV_32S);
+    std::vector<int> size(static_cast<size_t>(count), 0), on(static_cast<size_t>(count), 0);
+    for (size_t i = 0; i < r.labels.size(); ++i) {
+      const int l = lab.ptr<int32_t>(0)[i];
+      ++size[static_cast<size_t>(l)];
+      on[static_cast<size_t>(l)] += gl.data[i] == 6;
+    }
+    bool any = false;
+    for (int l = 1; l < count; ++l)
+      any |= size[static_cast<size_t>(l)] >= o.min_detection_px && on[static_cast<size_t>(l)] < 0.5 * size[static_cast<size_t>(l)];
+    false_frames += any;
+    for (auto d : FindDetections(frame, r, pass[c].pose, o)) {
       d.frame = static_cast<int>(c);
       detections.push_back(d);
     }
@@ -71,16 +97,19 @@ PassFigures RunPass(sim::TofCrop sim_crop, Crop crop, uint64_t seed, double row_
     ok += kv.second.second >= 0.5 * kv.second.first;
   }
   f.instance_rate = 100.0 * ok / std::max(1, f.instances);
+  f.false_frame_pct = 100.0 * false_frames / std::max<size_t>(1, scan.captures.size());
   f.rows = MergeDetections(detections, crop == Crop::kBroccoli ? o.broccoli_merge_m : o.greenbean_merge_m);
   return f;
 }
 
 TEST(CropPass, Broccoli) {
   const PassFigures f = RunPass(sim::TofCrop::kBroccoli, Crop::kBroccoli, 11, 0.92);
-  std::printf("broccoli: precision %.1f recall %.1f plants %d detected %.1f%% rows %zu\n", f.precision, f.recall, f.instances,
-              f.instance_rate, f.rows.size());
-  // Measured (seed 11): precision 95.6, recall 82.1, 3 of 3 plants, 4 rows.
+  std::printf("broccoli: precision %.1f recall %.1f plants %d detected %.1f%% rows %zu false frames %.1f%%\n", f.precision, f.recall, f.instances,
+              f.instance_rate, f.rows.size(), f.false_frame_pct);
+  // Measured (seed 11): precision 96.2, recall 82.1, 3 of 3 plants, 3 rows, 0 of 7 frames with a
+  // false detection.
   EXPECT_EQ(f.instances, 3);
+  EXPECT_LE(f.false_frame_pct, 15.0);  // at most one frame of seven
   EXPECT_GE(f.precision, 90.0);
   EXPECT_GE(f.recall, 70.0);
   EXPECT_GE(f.instance_rate, 99.0);
@@ -90,8 +119,9 @@ TEST(CropPass, Broccoli) {
 
 TEST(CropPass, GreenBean) {
   const PassFigures f = RunPass(sim::TofCrop::kGreenBean, Crop::kGreenBean, 12, 0.4);
-  std::printf("greenbean: precision %.1f recall %.1f leaves %d detected %.1f%%\n", f.precision, f.recall, f.instances, f.instance_rate);
-  // Measured (seed 12): precision 96.7, recall 77.8, 69 leaves, 75.4 % detected.
+  std::printf("greenbean: precision %.1f recall %.1f leaves %d detected %.1f%% false frames %.1f%%\n", f.precision, f.recall, f.instances, f.instance_rate, f.false_frame_pct);
+  // Measured (seed 12): precision 96.7, recall 77.8, 69 leaves, 75.4 % detected, 3 of 4 frames
+  // with a false detection.
   EXPECT_GT(f.instances, 30);
   EXPECT_GE(f.precision, 90.0);
   EXPECT_GE(f.recall, 65.0);

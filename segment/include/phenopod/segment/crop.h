@@ -72,6 +72,9 @@ struct BroccoliOptions {
   // API-limited dilation spilled onto lower ground.
   bool flood_into_core = false;
   double min_plant_area_cm2 = 60;         // ours: smaller uncut crop components are weeds (0: off)
+  // ours: a track (one object linked through frames, crop_stage.h) whose largest view is
+  // smaller is weed (0: off, per-frame decisions only).
+  double min_track_area_cm2 = 150;
   void Declare(OptionSet& s);
 };
 
@@ -92,6 +95,11 @@ struct CropOptions {
   double min_detection_px = 30;           // crop components below this are not detections
   double broccoli_merge_m = 0.2;          // detections of one plant across frames, broccoli
   double greenbean_merge_m = 0.04;        // ... green bean (canopy clusters of a continuous row)
+  // ours, across frames (crop_stage.h ConfirmAcrossFrames): link crop components through this
+  // many following frames (0: off) ...
+  int track_frames = 3;
+  double track_min_overlap = 0.3;         // ... when this share of the projected points hit one
+  double track_max_depth_m = 0.03;        // ... at a depth within this of the measured one, m
   bool skip_bad_frames = true;            // a bad frame is skipped and listed; false: exit 3
   double max_skipped_fraction = 0.5;      // more skipped frames than this: exit 3
   bool write_clouds = true;               // <capture>.labels.pcd beside each labels PNG

@@ -60,6 +60,28 @@ std::vector<Detection> FindDetections(const Frame& frame, const FrameResult& res
                                       const CropOptions& options);
 std::vector<PlantRow> MergeDetections(const std::vector<Detection>& detections, double merge_m);
 
+// Temporal consistency across the frames of a pass (ours, crop_tracks.cc). Each frame's crop
+// components of at least min_detection_px are linked to those of the next track_frames frames
+// that their points land on (moved by the two capture poses, projected with `intrinsics`, at
+// the depth the other frame measured within track_max_depth_m, covering track_min_overlap of
+// the points that fall inside it). Broccoli: the components of a track whose largest top-view
+// area is under broccoli.min_track_area_cm2 are relabelled weed/soil.
+struct PassFrame {
+  const Frame* frame = nullptr;   // camera-frame points; valid = labelled
+  FrameResult* result = nullptr;  // labels changed in place
+  Eigen::Matrix4d pose = Eigen::Matrix4d::Identity();
+};
+struct PinholeIntrinsics {
+  double fx = 0, fy = 0, cx = 0, cy = 0;  // pixel (u, v) spans [u, u+1) (COLMAP centres)
+};
+struct TrackSummary {
+  int tracks = 0, rejected_components = 0;
+};
+TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const PinholeIntrinsics& intrinsics,
+                                 const CropOptions& options);
+// The horizontal (top-view) area of the surface seen through pixel i, m2.
+double TopViewArea(const Frame& frame, size_t i, const Eigen::Vector3f& up_camera, double focal_px);
+
 struct EvaluateRequest {
   std::filesystem::path work;
   std::filesystem::path gt;      // SCAN/gt
