@@ -4,7 +4,8 @@
 # [0, 1], N_C a count of neighbours within neighbour_radius_m. Keys marked "ours" in
 # docs/crop-weed.md go beyond the paper; setting them to their "paper" value restores it:
 # min_crop_height_m: 0, broccoli.min_plant_area_cm2: 0, broccoli.flood_into_core: true,
-# track_frames: 0 (per-frame decisions only).
+# track_frames: 0 (per-frame decisions only), greenbean.min_region_px: 10,
+# greenbean.min_leaf_points: 20, greenbean.final_max_median_gi/gz: 0.
 #   segment crop --in WORK --config configs/tof.yaml
 segment:
   crop:
@@ -18,6 +19,8 @@ segment:
       min_plant_area_cm2: 60.0
       min_plant_points: 100
       min_track_area_cm2: 150.0
+      track_min_reappear: 0.0
+      track_vote: 0.0
       min_region_points: 30
       min_region_px: 20
       opening_px: 3
@@ -40,9 +43,11 @@ segment:
       boundary_max_gi: 70.0
       boundary_max_gz: 130.0
       expand_iterations: 5
+      final_max_median_gi: 70.0
+      final_max_median_gz: 45.0
       max_region_mean_gi: 25.0
-      min_leaf_points: 20
-      min_region_px: 10
+      min_leaf_points: 1
+      min_region_px: 1
       s1:
         max_curvature: 0.25
         max_gi: 25.0
@@ -55,6 +60,8 @@ segment:
         max_gz: 100.0
         min_api: 0.3
         min_nc: 5
+      track_min_reappear: 0.9
+      track_vote: 0.5
     greenbean_merge_m: 0.04
     max_depth_m: 1.5
     max_skipped_fraction: 0.5

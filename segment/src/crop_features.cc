@@ -45,6 +45,10 @@ void GreenBeanOptions::Declare(OptionSet& s) {
   s.Add(p + "boundary_max_gz", &boundary_max_gz, "step 5 (Eq. 5): G_zq <= this", AtLeast(0.0));
   s.Add(p + "boundary_max_gi", &boundary_max_gi, "step 5 (Eq. 6): G_Iq <= this", AtLeast(0.0));
   s.Add(p + "boundary_iterations", &boundary_iterations, "step 5 rounds", InRange(0, 100));
+  s.Add(p + "track_min_reappear", &track_min_reappear, "a crop component must be linked in this share of the other frames that should show it (0: off)", InRange(0.0, 1.0));
+  s.Add(p + "track_vote", &track_vote, "a point is crop when this share of the views that see it call it crop (0: off)", InRange(0.0, 1.0));
+  s.Add(p + "final_max_median_gi", &final_max_median_gi, "final 2-D regions with a higher median G_I are removed (0: off)", AtLeast(0.0));
+  s.Add(p + "final_max_median_gz", &final_max_median_gz, "final 2-D regions with a higher median G_z are removed, mm (0: off)", AtLeast(0.0));
 }
 
 void BroccoliOptions::Declare(OptionSet& s) {
@@ -61,6 +65,8 @@ void BroccoliOptions::Declare(OptionSet& s) {
   s.Add(p + "min_plant_points", &min_plant_points, "step 6: 3-D regions below this are removed", AtLeast(1));
   s.Add(p + "min_plant_area_cm2", &min_plant_area_cm2, "crop components with a smaller top-view area (not cut by the image edge) are weeds, cm2 (0: the paper)", AtLeast(0.0));
   s.Add(p + "min_track_area_cm2", &min_track_area_cm2, "a track (a crop object linked through frames) whose largest top-view area is smaller is weed, cm2 (0: off)", AtLeast(0.0));
+  s.Add(p + "track_min_reappear", &track_min_reappear, "a crop component must be linked in this share of the other frames that should show it (0: off)", InRange(0.0, 1.0));
+  s.Add(p + "track_vote", &track_vote, "a point is crop when this share of the views that see it call it crop (0: off)", InRange(0.0, 1.0));
   s.Add(p + "flood_into_core", &flood_into_core, "step 6: the flood may cover S14 too (the paper; false: S14 stays dry)");
 }
 

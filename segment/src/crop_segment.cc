@@ -53,6 +53,25 @@ void FilterRegions2d(const Frame& fr, const Features& f, int min_px, double max_
     if ((*m)[i]) (*m)[i] = keep[static_cast<size_t>(lab[i])];
 }
 
+// Removes 8-connected 2-D regions whose median G_I or G_z is above the bound (0: no bound).
+void FilterRegionsMedian(const Frame& fr, const Features& f, double max_gi, double max_gz, Mask* m) {
+  cv::Mat labels;
+  const int count = cv::connectedComponents(AsMat(fr, *m), labels, 8, CV_32S);
+  std::vector<std::vector<float>> gi(static_cast<size_t>(count)), gz(static_cast<size_t>(count));
+  const int32_t* lab = labels.ptr<int32_t>(0);
+  for (size_t i = 0; i < m->size(); ++i)
+    if (lab[i] > 0) gi[static_cast<size_t>(lab[i])].push_back(f.gi[i]), gz[static_cast<size_t>(lab[i])].push_back(f.gz[i]);
+  auto median = [](std::vector<float>& v) {
+    std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
+    return v[v.size() / 2];
+  };
+  std::vector<uint8_t> keep(static_cast<size_t>(count), 1);
+  for (size_t c = 1; c < static_cast<size_t>(count); ++c)
+    keep[c] = !((max_gi > 0 && median(gi[c]) > max_gi) || (max_gz > 0 && median(gz[c]) > max_gz));
+  for (size_t i = 0; i < m->size(); ++i)
+    if ((*m)[i]) (*m)[i] = keep[static_cast<size_t>(lab[i])];
+}
+
 // Adds to `m` every 3-D neighbour that `allowed` accepts, repeatedly: until nothing changes
 // (rounds < 0) or for `rounds` rounds.
 template <class Allowed>
@@ -119,6 +138,11 @@ Mask SegmentGreenBean(const Frame& fr, const Features& f, const GreenBeanOptions
     const size_t pi = static_cast<size_t>(p), qi = static_cast<size_t>(q);
     return fr.valid[qi] && std::abs(fr.z[qi] - fr.z[pi]) <= dz && f.gz[qi] <= o.boundary_max_gz && f.gi[qi] <= o.boundary_max_gi;
   });
+  // Ours, after the paper's step 5: its step-2 smoothness rule applied to the recovered leaves.
+  // A final 2-D region whose median G_I or G_z is above these is rough background (a weed grown
+  // from a few seeds), not a smooth bean leaf. The median, not the paper's mean: recovered
+  // regions include their boundary, whose gradients against the soil would dominate a mean.
+  if (o.final_max_median_gi > 0 || o.final_max_median_gz > 0) FilterRegionsMedian(fr, f, o.final_max_median_gi, o.final_max_median_gz, &s1);
   return s1;
 }
 

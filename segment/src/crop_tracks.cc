@@ -45,7 +45,10 @@ double TopViewArea(const Frame& fr, size_t i, const Eigen::Vector3f& up_cam, dou
 
 TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const PinholeIntrinsics& k, const CropOptions& o) {
   TrackSummary summary;
-  if (o.track_frames <= 0 || crop != Crop::kBroccoli || o.broccoli.min_track_area_cm2 <= 0) return summary;
+  const double min_area_cm2 = crop == Crop::kBroccoli ? o.broccoli.min_track_area_cm2 : 0.0;
+  const double min_reappear = crop == Crop::kBroccoli ? o.broccoli.track_min_reappear : o.greenbean.track_min_reappear;
+  const double vote = crop == Crop::kBroccoli ? o.broccoli.track_vote : o.greenbean.track_vote;
+  if (o.track_frames <= 0 || (min_area_cm2 <= 0 && min_reappear <= 0 && vote <= 0)) return summary;
   const size_t nf = pass.size();
   std::vector<FrameComponents> fc(nf);
   std::vector<int> base(nf + 1, 0);  // global node id = base[frame] + comp
@@ -81,9 +84,14 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
   // projected, land on a component of frame j at the depth frame j measured there.
   const float tol = static_cast<float>(o.track_max_depth_m);
   std::vector<int> hits;
+  // Per component: frames that should show it again (most of its points project inside them)
+  // and those that do (a link).
+  std::vector<int> seen(static_cast<size_t>(nodes), 0), confirmed(static_cast<size_t>(nodes), 0);
+  const size_t span = static_cast<size_t>(o.track_frames);
   for (size_t f = 0; f < nf; ++f) {
     const Frame& fr = *pass[f].frame;
-    for (size_t g = f + 1; g < nf && g <= f + static_cast<size_t>(o.track_frames); ++g) {
+    for (size_t g = f > span ? f - span : 0; g < nf && g <= f + span; ++g) {
+      if (g == f) continue;
       const Frame& fg = *pass[g].frame;
       const Eigen::Matrix4f m = (pass[g].pose.inverse() * pass[f].pose).cast<float>();
       const int32_t* lg = fg.size() ? fc[g].labels.ptr<int32_t>(0) : nullptr;
@@ -102,13 +110,19 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
           ++hits[static_cast<size_t>(lg[j])];
         }
         if (inside == 0) continue;
+        const size_t node = static_cast<size_t>(base[f]) + c;
+        const bool expected = inside >= 0.5 * fc[f].comps[c].pixels.size();
+        seen[node] += expected;
+        bool linked = false;
         for (size_t d = 1; d < hits.size(); ++d)
           // Relative to the smaller side: a plant that the next frame shows in pieces links to
           // each piece, and a piece to the whole plant.
           if (hits[d] > 0 && hits[d] >= o.track_min_overlap * std::min<double>(inside, fc[g].comps[d - 1].pixels.size())) {
+            linked = true;
             const int a = Find(parent, base[f] + static_cast<int>(c)), b = Find(parent, base[g] + static_cast<int>(d) - 1);
             if (a != b) parent[static_cast<size_t>(std::max(a, b))] = std::min(a, b);
           }
+        confirmed[node] += expected && linked;
       }
     }
   }
@@ -122,20 +136,68 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
     for (size_t c = 0; c < fc[f].comps.size(); ++c) {
       const int r = Find(parent, base[f] + static_cast<int>(c));
       if (r == base[f] + static_cast<int>(c)) ++summary.tracks;
-      if (best[static_cast<size_t>(r)] * 1e4 >= o.broccoli.min_track_area_cm2) continue;
+      const size_t node = static_cast<size_t>(base[f]) + c;
+      const bool small = best[static_cast<size_t>(r)] * 1e4 < min_area_cm2;
+      const bool flicker = min_reappear > 0 && seen[node] > 0 && confirmed[node] < min_reappear * seen[node];
+      if (!small && !flicker) continue;
+      summary.flicker_components += flicker;
       ++summary.rejected_components;
       {
         double su = 0, sv = 0;
         for (int32_t i : fc[f].comps[c].pixels) su += i % pass[f].frame->width, sv += i / pass[f].frame->width;
         const double n = static_cast<double>(fc[f].comps[c].pixels.size());
-        spdlog::debug("track reject: frame {} component at ({:.0f}, {:.0f}) {} px {:.1f} cm2, track best {:.1f} cm2", f, su / n, sv / n,
-                      fc[f].comps[c].pixels.size(), fc[f].comps[c].area_m2 * 1e4, best[static_cast<size_t>(r)] * 1e4);
+        spdlog::debug("track reject: frame {} component at ({:.0f}, {:.0f}) {} px {:.1f} cm2, track best {:.1f} cm2, seen again in {} of {} frames", f, su / n, sv / n,
+                      fc[f].comps[c].pixels.size(), fc[f].comps[c].area_m2 * 1e4, best[static_cast<size_t>(r)] * 1e4, confirmed[node], seen[node]);
       }
       FrameResult& res = *pass[f].result;
       for (int32_t i : fc[f].comps[c].pixels)
         res.labels[static_cast<size_t>(i)] = res.height_m[static_cast<size_t>(i)] > o.weed_min_height_m ? 5 : 3;
     }
   spdlog::debug("tracks: {} components, {} tracks, {} components relabelled weed", nodes, summary.tracks, summary.rejected_components);
+
+  // Pixel vote across views: each point of a frame is looked up in the other frames of the
+  // span that see it (it projects inside them onto a measured depth within tolerance); it is
+  // crop when at least `vote` of those views, its own included, label it crop. A leaf that
+  // passes the seed rules in only some of the ~8 frames that show it is recovered in the rest,
+  // and a pixel that only one view calls crop is dropped.
+  if (vote <= 0) return summary;
+  std::vector<std::vector<uint8_t>> snapshot(nf);
+  for (size_t f = 0; f < nf; ++f) snapshot[f] = pass[f].result->labels;
+  for (size_t f = 0; f < nf; ++f) {
+    const Frame& fr = *pass[f].frame;
+    FrameResult& res = *pass[f].result;
+    const size_t n = fr.size();
+    std::vector<uint8_t> views(n, 0), crop_views(n, 0);
+    for (size_t i = 0; i < n; ++i)
+      if (fr.valid[i] && snapshot[f][i] != 0) views[i] = 1, crop_views[i] = snapshot[f][i] == 6;
+    for (size_t g = f > span ? f - span : 0; g < nf && g <= f + span; ++g) {
+      if (g == f) continue;
+      const Frame& fg = *pass[g].frame;
+      const Eigen::Matrix4f m = (pass[g].pose.inverse() * pass[f].pose).cast<float>();
+      const std::vector<uint8_t>& lg = snapshot[g];
+      for (size_t i = 0; i < n; ++i) {
+        if (!views[i] || !(res.height_m[i] >= o.min_crop_height_m)) continue;
+        const Eigen::Vector4f q = m * Eigen::Vector4f(fr.x[i], fr.y[i], fr.z[i], 1.0f);
+        if (!(q.z() > 0)) continue;
+        const float u = static_cast<float>(k.fx) * q.x() / q.z() + static_cast<float>(k.cx);
+        const float v = static_cast<float>(k.fy) * q.y() / q.z() + static_cast<float>(k.cy);
+        if (!(u >= 0 && v >= 0 && u < fg.width && v < fg.height)) continue;
+        const size_t j = static_cast<size_t>(static_cast<int>(v)) * fg.width + static_cast<size_t>(static_cast<int>(u));
+        if (!fg.valid[j] || lg[j] == 0 || !(std::abs(fg.z[j] - q.z()) <= tol)) continue;
+        ++views[i];
+        crop_views[i] += lg[j] == 6;
+      }
+    }
+    for (size_t i = 0; i < n; ++i) {
+      if (!views[i]) continue;
+      const bool is_crop = res.height_m[i] >= o.min_crop_height_m && crop_views[i] >= vote * views[i];
+      const uint8_t label = is_crop ? 6 : (res.height_m[i] > o.weed_min_height_m ? 5 : 3);
+      summary.voted_crop += label == 6 && res.labels[i] != 6;
+      summary.voted_background += label != 6 && res.labels[i] == 6;
+      res.labels[i] = label;
+    }
+  }
+  spdlog::debug("vote: {} pixels became crop, {} background", summary.voted_crop, summary.voted_background);
   return summary;
 }
 

@@ -120,12 +120,14 @@ TEST(CropPass, Broccoli) {
 TEST(CropPass, GreenBean) {
   const PassFigures f = RunPass(sim::TofCrop::kGreenBean, Crop::kGreenBean, 12, 0.4);
   std::printf("greenbean: precision %.1f recall %.1f leaves %d detected %.1f%% false frames %.1f%%\n", f.precision, f.recall, f.instances, f.instance_rate, f.false_frame_pct);
-  // Measured (seed 12): precision 96.7, recall 77.8, 69 leaves, 75.4 % detected, 3 of 4 frames
-  // with a false detection.
+  // Measured (seed 12): precision 96.9, recall 91.0, 69 leaves, 89.9 % detected, 0 of 4 frames
+  // with a false detection (per-frame only, before the across-frame steps: 96.7, 77.8, 75.4 %,
+  // 3 of 4).
   EXPECT_GT(f.instances, 30);
-  EXPECT_GE(f.precision, 90.0);
-  EXPECT_GE(f.recall, 65.0);
-  EXPECT_GE(f.instance_rate, 65.0);
+  EXPECT_GE(f.precision, 93.0);
+  EXPECT_GE(f.recall, 85.0);
+  EXPECT_GE(f.instance_rate, 85.0);
+  EXPECT_LE(f.false_frame_pct, 25.0);  // at most one frame of four
 }
 
 }  // namespace

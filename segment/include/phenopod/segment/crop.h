@@ -44,14 +44,22 @@ struct Thresholds {
 struct GreenBeanOptions {
   Thresholds s1{80, 25, 7, 0.25, 0.3};   // Eq. 2
   Thresholds s2{100, 35, 5, 0.3, 0.3};   // Eq. 3 (Table 2's column says 36; the equation 35)
-  int min_region_px = 10;                // step 2: 2-D regions below this are noise
+  // Steps 2-3's region sizes ("threshold" in the paper) are 1, no filter: small leaves (10-60
+  // px) were lost to them (leaf detection 76 %); noise is removed by the across-frame steps
+  // and the final median rules instead (crop_stage.h, docs/crop-weed.md).
+  int min_region_px = 1;                 // step 2: 2-D regions below this are noise
   double max_region_mean_gi = 25;        // step 2: regions with a higher mean G_I are background
-  int min_leaf_points = 20;              // step 3: 3-D regions below this are not leaves
+  int min_leaf_points = 1;               // step 3: 3-D regions below this are not leaves
   int expand_iterations = 5;             // step 4
   double boundary_max_dz_mm = 7;         // step 5, Eq. 4
   double boundary_max_gz = 130;          // step 5, Eq. 5
   double boundary_max_gi = 70;           // step 5, Eq. 6
   int boundary_iterations = 5;           // step 5
+  double track_min_reappear = 0.9;        // ours: share of the frames that should show a leaf
+                                          // component again that must (crop_stage.h; 0: off)
+  double track_vote = 0.5;                // ours: pixel vote across views, crop_stage.h (0: off)
+  double final_max_median_gi = 70;        // ours: final regions with a higher median G_I are removed (0: off)
+  double final_max_median_gz = 45;        // ours: ... median G_z, mm (0: off)
   void Declare(OptionSet& s);
 };
 
@@ -75,6 +83,8 @@ struct BroccoliOptions {
   // ours: a track (one object linked through frames, crop_stage.h) whose largest view is
   // smaller is weed (0: off, per-frame decisions only).
   double min_track_area_cm2 = 150;
+  double track_min_reappear = 0;          // ours: see crop_stage.h (0: off)
+  double track_vote = 0;                  // ours: pixel vote across views, crop_stage.h (0: off)
   void Declare(OptionSet& s);
 };
 

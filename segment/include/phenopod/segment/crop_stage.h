@@ -65,7 +65,11 @@ std::vector<PlantRow> MergeDetections(const std::vector<Detection>& detections, 
 // that their points land on (moved by the two capture poses, projected with `intrinsics`, at
 // the depth the other frame measured within track_max_depth_m, covering track_min_overlap of
 // the points that fall inside it). Broccoli: the components of a track whose largest top-view
-// area is under broccoli.min_track_area_cm2 are relabelled weed/soil.
+// area is under broccoli.min_track_area_cm2 are relabelled weed/soil. Both crops: a component
+// that most of the other frames which should show it again (most of its points project inside
+// them) do not link to (share under <crop>.track_min_reappear) is a flicker, relabelled too.
+// Then, with <crop>.track_vote > 0, every point is crop when at least that share of the views
+// that see it (their depth there within track_max_depth_m), its own included, call it crop.
 struct PassFrame {
   const Frame* frame = nullptr;   // camera-frame points; valid = labelled
   FrameResult* result = nullptr;  // labels changed in place
@@ -75,7 +79,8 @@ struct PinholeIntrinsics {
   double fx = 0, fy = 0, cx = 0, cy = 0;  // pixel (u, v) spans [u, u+1) (COLMAP centres)
 };
 struct TrackSummary {
-  int tracks = 0, rejected_components = 0;
+  int tracks = 0, rejected_components = 0, flicker_components = 0;
+  long voted_crop = 0, voted_background = 0;  // pixels the vote changed
 };
 TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const PinholeIntrinsics& intrinsics,
                                  const CropOptions& options);
