@@ -64,7 +64,33 @@ int Bench(const fs::path& work, const std::string& crop_arg, int repeat, const C
       }
     }
   }
+  // The across-frame steps (crop_tracks.cc) on the whole pass, once per repeat.
+  double track_ms = 0;
+  {
+    std::vector<FrameResult> results(frames.size());
+    std::vector<Frame> kept = frames;
+    for (size_t k = 0; k < frames.size(); ++k) {
+      results[k] = ProcessFrame(frames[k], crop, poses[k], o);
+      for (size_t i = 0; i < kept[k].size(); ++i) kept[k].valid[i] = results[k].labels[i] != 0;
+    }
+    PinholeIntrinsics intr{results[0].focal_px, results[0].focal_px, o.frame_width / 2.0, o.frame_height / 2.0};
+    if (scan.rig && scan.rig->cameras.size() == 1 && scan.rig->cameras[0].params && scan.rig->cameras[0].params->size() == 4) {
+      const auto& p = *scan.rig->cameras[0].params;
+      intr = {p[0], p[1], p[2], p[3]};
+    }
+    for (int r = 0; r < repeat; ++r) {
+      std::vector<FrameResult> copy = results;
+      std::vector<PassFrame> pass;
+      for (size_t k = 0; k < frames.size(); ++k) pass.push_back({&kept[k], &copy[k], poses[k]});
+      timespec a, b;
+      clock_gettime(CLOCK_THREAD_CPUTIME_ID, &a);
+      ConfirmAcrossFrames(pass, crop, intr, o);
+      clock_gettime(CLOCK_THREAD_CPUTIME_ID, &b);
+      track_ms += (b.tv_sec - a.tv_sec) * 1e3 + (b.tv_nsec - a.tv_nsec) * 1e-6;
+    }
+  }
   const double n = static_cast<double>(frames.size()) * repeat;
+  track_ms /= n;
   std::printf("crop-bench %s: %zu frames x %d, one thread; thread CPU ms per frame (mean)\n", CropName(crop), frames.size(), repeat);
   std::printf("  %-34s %10s %10s\n", "step", "ours", "pcl-kdtree");
   auto row = [&](const char* name, double StepTimes::*f) { std::printf("  %-34s %10.3f %10.3f\n", name, sum[0].*f / n, sum[1].*f / n); };
@@ -74,15 +100,17 @@ int Bench(const fs::path& work, const std::string& crop_arg, int repeat, const C
   row("API per column", &StepTimes::api);
   row("S1/S2 and crop steps", &StepTimes::segment);
   row("total (frame in memory)", &StepTimes::total);
+  std::printf("  %-34s %10.3f\n", "across frames (ours, per frame)", track_ms);
   std::printf("  %-34s %10.3f\n", "PCD read + initial filter", read_ms / frames.size());
   const double fps0 = 1000.0 / (sum[0].total / n), fps1 = 1000.0 / (sum[1].total / n);
   const double fps_io = 1000.0 / (sum[0].total / n + read_ms / frames.size());
-  std::printf("  frames per second: ours %.0f (%.0f with PCD reading), pcl-kdtree %.0f; speed-up %.1fx; paper 30.6-37.3 fps\n",
-              fps0, fps_io, fps1, fps0 / fps1);
+  const double fps_track = 1000.0 / (sum[0].total / n + track_ms);
+  std::printf("  frames per second: ours %.0f (%.0f with the across-frame steps, %.0f with PCD reading), pcl-kdtree %.0f; speed-up %.1fx; paper 30.6-37.3 fps\n",
+              fps0, fps_track, fps_io, fps1, fps0 / fps1);
   std::printf("  equal output: %zu of %zu labels differ, %zu N_C differ, max |delta| difference %.2g\n", differing_labels, pixels,
               differing_nc, max_curvature_diff);
-  std::printf("RESULT fps_ours=%.1f fps_ours_with_io=%.1f fps_pcl=%.1f speedup=%.2f label_diff=%zu nc_diff=%zu\n", fps0, fps_io, fps1,
-              fps0 / fps1, differing_labels, differing_nc);
+  std::printf("RESULT fps_ours=%.1f fps_ours_with_tracks=%.1f fps_ours_with_io=%.1f fps_pcl=%.1f speedup=%.2f label_diff=%zu nc_diff=%zu\n", fps0,
+              fps_track, fps_io, fps1, fps0 / fps1, differing_labels, differing_nc);
   return 0;
 }
 

@@ -225,8 +225,11 @@ void ComputeNeighbours(const Frame& fr, const CropOptions& o, Features* f) {
   // t the largest |x/z| in the image, and z_q >= z_p - r.
   const double half_fov = std::max(w, h) / 2.0 / std::max(f->focal_px, 1.0);
   const double bound = std::max(f->focal_px, 1.0) * r * std::sqrt(1 + half_fov * half_fov);
-  std::vector<Moments> moments(n);
-  std::vector<std::pair<int32_t, int32_t>> pairs;
+  // Scratch kept per thread: a fresh ~2.5 MB per frame cost page faults on every frame.
+  thread_local std::vector<Moments> moments;
+  thread_local std::vector<std::pair<int32_t, int32_t>> pairs;
+  moments.assign(n, Moments{});
+  pairs.clear();
   pairs.reserve(n * 8);
   for (int v = 0; v < h; ++v) {
     for (int u = 0; u < w; ++u) {

@@ -242,7 +242,9 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
   };
   auto ms = [](double a, double b) { return b - a; };
   FrameResult r;
-  Features f;
+  // Per thread and reused: every field is fully rewritten for each frame, and reusing the
+  // buffers avoids the page faults of fresh multi-megabyte allocations per frame.
+  thread_local Features f;
   const auto t0 = Clock::now();
   if (pcl_baseline) ComputeNeighboursPcl(fr, o, &f);
   else ComputeNeighbours(fr, o, &f);
