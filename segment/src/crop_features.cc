@@ -45,6 +45,10 @@ void GreenBeanOptions::Declare(OptionSet& s) {
   s.Add(p + "boundary_max_gz", &boundary_max_gz, "step 5 (Eq. 5): G_zq <= this", AtLeast(0.0));
   s.Add(p + "boundary_max_gi", &boundary_max_gi, "step 5 (Eq. 6): G_Iq <= this", AtLeast(0.0));
   s.Add(p + "boundary_iterations", &boundary_iterations, "step 5 rounds", InRange(0, 100));
+  s.Add(p + "track_min_reappear", &track_min_reappear, "a crop component must be linked in this share of the other frames that should show it (0: off)", InRange(0.0, 1.0));
+  s.Add(p + "track_vote", &track_vote, "a point is crop when this share of the views that see it call it crop (0: off)", InRange(0.0, 1.0));
+  s.Add(p + "final_max_median_gi", &final_max_median_gi, "final 2-D regions with a higher median G_I are removed (0: off)", AtLeast(0.0));
+  s.Add(p + "final_max_median_gz", &final_max_median_gz, "final 2-D regions with a higher median G_z are removed, mm (0: off)", AtLeast(0.0));
 }
 
 void BroccoliOptions::Declare(OptionSet& s) {
@@ -60,6 +64,9 @@ void BroccoliOptions::Declare(OptionSet& s) {
   s.Add(p + "dam_mm", &dam_mm, "step 6: flood climbs at most this per pixel step, mm", AtLeast(0.0));
   s.Add(p + "min_plant_points", &min_plant_points, "step 6: 3-D regions below this are removed", AtLeast(1));
   s.Add(p + "min_plant_area_cm2", &min_plant_area_cm2, "crop components with a smaller top-view area (not cut by the image edge) are weeds, cm2 (0: the paper)", AtLeast(0.0));
+  s.Add(p + "min_track_area_cm2", &min_track_area_cm2, "a track (a crop object linked through frames) whose largest top-view area is smaller is weed, cm2 (0: off)", AtLeast(0.0));
+  s.Add(p + "track_min_reappear", &track_min_reappear, "a crop component must be linked in this share of the other frames that should show it (0: off)", InRange(0.0, 1.0));
+  s.Add(p + "track_vote", &track_vote, "a point is crop when this share of the views that see it call it crop (0: off)", InRange(0.0, 1.0));
   s.Add(p + "flood_into_core", &flood_into_core, "step 6: the flood may cover S14 too (the paper; false: S14 stays dry)");
 }
 
@@ -78,6 +85,9 @@ void CropOptions::Declare(OptionSet& s) {
   s.Add("crop.min_detection_px", &min_detection_px, "crop components below this many pixels are not detections", AtLeast(1.0));
   s.Add("crop.broccoli_merge_m", &broccoli_merge_m, "broccoli detections closer than this are one plant, m", GreaterThan(0.0));
   s.Add("crop.greenbean_merge_m", &greenbean_merge_m, "green-bean detections closer than this are one canopy cluster, m", GreaterThan(0.0));
+  s.Add("crop.track_frames", &track_frames, "link crop components through this many following frames (0: per-frame decisions only)", InRange(0, 50));
+  s.Add("crop.track_min_overlap", &track_min_overlap, "share of a component's projected points that must land on one component of another frame to link them", InRange(0.01, 1.0));
+  s.Add("crop.track_max_depth_m", &track_max_depth_m, "a projected point lands on a pixel whose measured depth is within this, m", GreaterThan(0.0));
   s.Add("crop.skip_bad_frames", &skip_bad_frames, "skip and list bad frames (false: the first bad frame is exit 3)");
   s.Add("crop.max_skipped_fraction", &max_skipped_fraction, "more skipped frames than this fraction is exit 3", InRange(0.0, 1.0));
   s.Add("crop.write_clouds", &write_clouds, "write <capture>.labels.pcd (labelled organized cloud)");
@@ -215,8 +225,11 @@ void ComputeNeighbours(const Frame& fr, const CropOptions& o, Features* f) {
   // t the largest |x/z| in the image, and z_q >= z_p - r.
   const double half_fov = std::max(w, h) / 2.0 / std::max(f->focal_px, 1.0);
   const double bound = std::max(f->focal_px, 1.0) * r * std::sqrt(1 + half_fov * half_fov);
-  std::vector<Moments> moments(n);
-  std::vector<std::pair<int32_t, int32_t>> pairs;
+  // Scratch kept per thread: a fresh ~2.5 MB per frame cost page faults on every frame.
+  thread_local std::vector<Moments> moments;
+  thread_local std::vector<std::pair<int32_t, int32_t>> pairs;
+  moments.assign(n, Moments{});
+  pairs.clear();
   pairs.reserve(n * 8);
   for (int v = 0; v < h; ++v) {
     for (int u = 0; u < w; ++u) {
