@@ -3,11 +3,14 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <chrono>
 #include <cstdint>
 
 #include <Eigen/Geometry>
+#include <opencv2/imgproc.hpp>
 
 #include "phenopod/core/error.h"
+#include "phenopod/core/logging.h"
 #include "phenopod/core/parallel.h"
 
 namespace phenopod {
@@ -25,6 +28,8 @@ void PatchMatchOptions::Declare(OptionSet& s) {
   s.Add("pod.mvs.max_cost", &max_cost, "pixels with a final cost (1 - NCC) above this get no depth", InRange(0.01, 2.0));
   s.Add("pod.mvs.max_geometric_px", &max_geometric_px, "after the geometric pass, pixels whose mean forward-backward error exceeds this get no depth, px", GreaterThan(0.0));
   s.Add("pod.mvs.seed", &seed, "seed of the random initialisation and refinement", AtLeast(0));
+  s.Add("pod.mvs.scales", &scales, "coarse-to-fine scales (1 = full resolution only; 2 = start at half resolution)", InRange(1, 4));
+  s.Add("pod.mvs.upsampled_iterations", &upsampled_iterations, "geometric iterations on the upsampled maps at each finer scale", InRange(1, 20));
 }
 
 void PatchMatchOptions::Check() const { CheckDeclared(*this); }
@@ -275,6 +280,7 @@ class Solver {
 
  public:
   const DepthNormalMap* start_ = nullptr;  // geometric pass: the reference's photometric map
+  bool filter_ = true;                     // false: every hypothesis is kept (intermediate scales)
 
  private:
   void SweepRow(int y, int colour, int iteration) {
@@ -361,8 +367,8 @@ class Solver {
         const float c = Cost(w, x, y, hyp_[i], geometric, &geo);
         const float photometric = geometric ? c - static_cast<float>(o_.geometric_weight) * geo : c;
         out.cost[i] = photometric;
-        if (photometric > o_.max_cost) continue;
-        if (geometric && geo > o_.max_geometric_px) continue;
+        if (filter_ && photometric > o_.max_cost) continue;
+        if (filter_ && geometric && geo > o_.max_geometric_px) continue;
         out.depth.At(y, x) = hyp_[i].depth;
         for (int c3 = 0; c3 < 3; ++c3) out.normal.At(y, x, c3) = hyp_[i].normal[c3];
       }
@@ -392,6 +398,176 @@ DepthNormalMap PatchMatch(const std::vector<MvsView>& views, int reference, cons
   Solver solver(views, reference, sources, options, previous);
   if (previous) solver.start_ = &previous->at(static_cast<size_t>(reference));
   return solver.Run();
+}
+
+namespace {
+
+DepthNormalMap RawPatchMatch(const std::vector<MvsView>& views, int reference, const std::vector<int>& sources,
+                             const PatchMatchOptions& options, const std::vector<DepthNormalMap>& previous) {
+  Solver solver(views, reference, sources, options, &previous);
+  solver.start_ = &previous.at(static_cast<size_t>(reference));
+  solver.filter_ = false;
+  return solver.Run();
+}
+
+// The sources of `reference` that have a map in `maps`.
+std::vector<int> WithMaps(const std::vector<int>& sources, const std::vector<DepthNormalMap>& maps) {
+  std::vector<int> out;
+  for (int s : sources)
+    if (maps[static_cast<size_t>(s)].depth.width > 0) out.push_back(s);
+  return out;
+}
+
+double Seconds(std::chrono::steady_clock::time_point t) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+}
+
+}  // namespace
+
+MvsView HalveView(const MvsView& view) {
+  MvsView out = view;
+  if (view.grey.empty()) return out;
+  const int w = std::max(1, view.grey.cols / 2), h = std::max(1, view.grey.rows / 2);
+  cv::resize(view.grey, out.grey, cv::Size(w, h), 0, 0, cv::INTER_AREA);
+  // COLMAP pixel centres at +0.5: continuous coordinates scale by the size ratio.
+  const double sx = static_cast<double>(w) / view.grey.cols, sy = static_cast<double>(h) / view.grey.rows;
+  out.fx = view.fx * sx;
+  out.cx = view.cx * sx;
+  out.fy = view.fy * sy;
+  out.cy = view.cy * sy;
+  return out;
+}
+
+DepthNormalMap UpsampleMap(const DepthNormalMap& map, const MvsView& coarse, const MvsView& fine) {
+  DepthNormalMap out;
+  const int w = fine.grey.cols, h = fine.grey.rows;
+  out.depth.width = out.normal.width = w;
+  out.depth.height = out.normal.height = h;
+  out.depth.channels = 1;
+  out.normal.channels = 3;
+  out.depth.values.assign(static_cast<size_t>(w) * h, 0.0f);
+  out.normal.values.assign(static_cast<size_t>(w) * h * 3, 0.0f);
+  out.cost.assign(static_cast<size_t>(w) * h, 2.0f);
+  if (map.depth.width <= 0) return out;
+  const double sx = static_cast<double>(map.depth.width) / w, sy = static_cast<double>(map.depth.height) / h;
+  ParallelFor(h, [&](int y) {
+    for (int x = 0; x < w; ++x) {
+      const int cx = std::min(map.depth.width - 1, static_cast<int>((x + 0.5) * sx));
+      const int cy = std::min(map.depth.height - 1, static_cast<int>((y + 0.5) * sy));
+      const float d0 = map.depth.At(cy, cx);
+      if (!(d0 > 0)) continue;
+      const Eigen::Vector3d n(map.normal.At(cy, cx, 0), map.normal.At(cy, cx, 1), map.normal.At(cy, cx, 2));
+      const Eigen::Vector3d x0 = d0 * Eigen::Vector3d((cx + 0.5 - coarse.cx) / coarse.fx, (cy + 0.5 - coarse.cy) / coarse.fy, 1.0);
+      const Eigen::Vector3d ray((x + 0.5 - fine.cx) / fine.fx, (y + 0.5 - fine.cy) / fine.fy, 1.0);
+      const double denom = n.dot(ray);
+      double d = d0;
+      if (denom < -1e-6) d = std::clamp(n.dot(x0) / denom, 0.5 * d0, 2.0 * d0);
+      out.depth.At(y, x) = static_cast<float>(d);
+      for (int c = 0; c < 3; ++c) out.normal.At(y, x, c) = static_cast<float>(n[c]);
+      out.cost[static_cast<size_t>(y) * w + x] = map.cost.empty() ? 2.0f : map.cost[static_cast<size_t>(cy) * map.depth.width + cx];
+    }
+  });
+  return out;
+}
+
+MvsMaps MultiViewStereo(const std::vector<MvsView>& views, const std::vector<int>& references,
+                        const std::vector<std::vector<int>>& sources, const PatchMatchOptions& o) {
+  MvsMaps out;
+  const size_t n = views.size();
+  out.photometric.resize(n);
+  out.geometric.resize(n);
+  // The image pyramid: level 0 is the full scale.
+  std::vector<std::vector<MvsView>> pyramid{views};
+  for (int l = 1; l < o.scales; ++l) {
+    std::vector<MvsView> level(n);
+    for (size_t k = 0; k < n; ++k) level[k] = HalveView(pyramid.back()[k]);
+    pyramid.push_back(std::move(level));
+  }
+  const auto t_photo = std::chrono::steady_clock::now();
+  const std::vector<MvsView>& coarsest = pyramid.back();
+  std::vector<DepthNormalMap> photometric(n);
+  {
+    Progress progress("PatchMatch photometric", references.size());
+    for (int r : references) {
+      photometric[static_cast<size_t>(r)] = PatchMatch(coarsest, r, sources[static_cast<size_t>(r)], o);
+      progress.Tick();
+    }
+    progress.Finish();
+  }
+  out.photometric_seconds = Seconds(t_photo);
+  const auto t_geo = std::chrono::steady_clock::now();
+  if (o.scales == 1) {
+    out.photometric = photometric;
+    if (o.geometric_iterations == 0) {
+      out.geometric = photometric;
+    } else {
+      Progress progress("PatchMatch geometric", references.size());
+      for (int r : references) {
+        const std::vector<int> with_maps = WithMaps(sources[static_cast<size_t>(r)], photometric);
+        out.geometric[static_cast<size_t>(r)] =
+            with_maps.empty() ? photometric[static_cast<size_t>(r)] : PatchMatch(views, r, with_maps, o, &photometric);
+        progress.Tick();
+      }
+      progress.Finish();
+    }
+    out.geometric_seconds = Seconds(t_geo);
+    return out;
+  }
+  // Coarse to fine. At the coarsest scale the geometric pass runs against the thresholded
+  // photometric maps (as at a single scale) but keeps every hypothesis.
+  std::vector<DepthNormalMap> current(n);
+  {
+    PatchMatchOptions coarse = o;
+    coarse.geometric_iterations = std::max(1, o.geometric_iterations);
+    Progress progress("PatchMatch coarse-to-fine", references.size() * static_cast<size_t>(o.scales));
+    for (int r : references) {
+      const std::vector<int> with_maps = WithMaps(sources[static_cast<size_t>(r)], photometric);
+      current[static_cast<size_t>(r)] = with_maps.empty() ? photometric[static_cast<size_t>(r)]
+                                                          : RawPatchMatch(coarsest, r, with_maps, coarse, photometric);
+      progress.Tick();
+    }
+    PatchMatchOptions upsampled = o;
+    upsampled.geometric_iterations = o.upsampled_iterations;
+    for (int l = o.scales - 2; l >= 0; --l) {
+      const std::vector<MvsView>& finer = pyramid[static_cast<size_t>(l)];
+      const std::vector<MvsView>& coarser = pyramid[static_cast<size_t>(l + 1)];
+      std::vector<DepthNormalMap> start(n);
+      for (int r : references)
+        start[static_cast<size_t>(r)] = UpsampleMap(current[static_cast<size_t>(r)], coarser[static_cast<size_t>(r)], finer[static_cast<size_t>(r)]);
+      std::vector<DepthNormalMap> next(n);
+      for (int r : references) {
+        const std::vector<int> with_maps = WithMaps(sources[static_cast<size_t>(r)], start);
+        next[static_cast<size_t>(r)] = with_maps.empty() ? start[static_cast<size_t>(r)] : RawPatchMatch(finer, r, with_maps, upsampled, start);
+        progress.Tick();
+      }
+      current = std::move(next);
+    }
+    progress.Finish();
+  }
+  // What the full-scale maps say photometrically (COLMAP's *.photometric.bin), for diagnosis.
+  for (int r : references) {
+    DepthNormalMap m = current[static_cast<size_t>(r)];
+    for (size_t i = 0; i < m.depth.values.size(); ++i)
+      if (m.cost.empty() || m.cost[i] > o.max_cost) {
+        m.depth.values[i] = 0;
+        m.normal.values[i] = m.normal.values[i + m.depth.values.size()] = m.normal.values[i + 2 * m.depth.values.size()] = 0;
+      }
+    out.photometric[static_cast<size_t>(r)] = std::move(m);
+  }
+  // The final geometric pass, thresholded as at a single scale.
+  if (o.geometric_iterations > 0) {
+    Progress progress("PatchMatch geometric", references.size());
+    for (int r : references) {
+      const std::vector<int> with_maps = WithMaps(sources[static_cast<size_t>(r)], current);
+      out.geometric[static_cast<size_t>(r)] = with_maps.empty() ? out.photometric[static_cast<size_t>(r)] : PatchMatch(views, r, with_maps, o, &current);
+      progress.Tick();
+    }
+    progress.Finish();
+  } else {
+    out.geometric = out.photometric;
+  }
+  out.geometric_seconds = Seconds(t_geo);
+  return out;
 }
 
 }  // namespace phenopod

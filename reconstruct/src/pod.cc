@@ -22,7 +22,8 @@ void PodOptions::Declare(OptionSet& s) {
   sfm.Declare(s);
   s.Add("pod.max_image_size", &max_image_size, "depth maps are computed at this longer image side, px (images are undistorted and scaled down)", InRange(64, 8192));
   s.Add("pod.depth_cameras", &depth_cameras, "rig cameras that get a depth map, comma-separated, or 'all'", NonEmpty());
-  s.Add("pod.sources", &sources, "source views per depth map (ranked by shared sparse points)", InRange(1, 32));
+  s.Add("pod.sources", &sources, "source views per depth map (sharing >= 10 sparse points; ranked by triangulation angle)", InRange(1, 32));
+  s.Add("pod.source_angle_deg", &source_angle_deg, "source views whose triangulation angle at the reference's median sparse depth is nearest to this come first, deg", InRange(0.0, 45.0));
   mvs.Declare(s);
   fusion.Declare(s);
 }
@@ -38,6 +39,27 @@ namespace {
 
 // Nothing nearer than this to a pod camera can be in focus or matched.
 constexpr double kMinSearchDepth = 0.03;
+
+constexpr double kDegToRad = 3.14159265358979323846 / 180.0;
+// Source views: the largest angle between the optical axes of reference and source.
+constexpr double kMaxAxisAngleDeg = 60.0;
+
+// The median depth of an image's sparse points, rounded to a centimetre so that COLMAP's
+// run-to-run variation of the points does not change it; 0.5 m without points.
+double TypicalDepth(const SparseModel& model, int image_id, const Eigen::Matrix4d& world_from_camera) {
+  const Eigen::Matrix4d camera_from_world = world_from_camera.inverse();
+  std::vector<double> depths;
+  const auto it = model.images.find(image_id);
+  if (it != model.images.end())
+    for (int64_t id : it->second.point3d_ids) {
+      if (id < 0 || !model.points.count(id)) continue;
+      const double z = (camera_from_world.topLeftCorner<3, 3>() * model.points.at(id).xyz + camera_from_world.topRightCorner<3, 1>()).z();
+      if (z > 0) depths.push_back(z);
+    }
+  if (depths.empty()) return 0.5;
+  std::nth_element(depths.begin(), depths.begin() + depths.size() / 2, depths.end());
+  return std::max(0.01, std::round(depths[depths.size() / 2] * 100.0) / 100.0);
+}
 
 double Since(std::chrono::steady_clock::time_point t) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
@@ -198,12 +220,24 @@ void RunPod(const Scan& scan, StageRun& run, const PodOptions& o, const std::str
   std::vector<bool> needed(n, false);
   for (size_t k = 0; k < n; ++k) {
     if (!reference[k]) continue;
-    std::vector<std::pair<int, size_t>> ranked;
+    // Ranked by the triangulation angle they give at the reference's typical depth, nearest to
+    // `source_angle_deg` first. Not by the shared-point count itself: COLMAP's multi-threaded SIFT
+    // and matching vary that count from run to run, which changed the chosen sources and made the
+    // cloud differ between runs (plant accuracy 0.508 vs 0.501). The count only gates overlap.
+    const Eigen::Matrix4d pose_k = o.sfm.refine_poses ? sfm.images[k].refined_world_from_camera : sfm.images[k].nominal_world_from_camera;
+    const double typical_depth = TypicalDepth(sfm.model, sfm.images[k].image_id, pose_k);
+    std::vector<std::pair<double, size_t>> ranked;
     for (const auto& [other, count] : shared[k]) {
       if (!usable[other] || count < 10) continue;
       const auto gap = std::abs(static_cast<long>(capture_index[sfm.images[k].capture]) - static_cast<long>(capture_index[sfm.images[other].capture]));
       if (gap > 1) continue;
-      ranked.push_back({-count, other});
+      const Eigen::Matrix4d pose_o = o.sfm.refine_poses ? sfm.images[other].refined_world_from_camera : sfm.images[other].nominal_world_from_camera;
+      const Eigen::Vector3d axis_k = pose_k.block<3, 1>(0, 2), axis_o = pose_o.block<3, 1>(0, 2);
+      if (axis_k.dot(axis_o) < std::cos(kMaxAxisAngleDeg * kDegToRad)) continue;
+      const Eigen::Vector3d point = pose_k.block<3, 1>(0, 3) + typical_depth * axis_k;
+      const Eigen::Vector3d ray_k = (pose_k.block<3, 1>(0, 3) - point).normalized(), ray_o = (pose_o.block<3, 1>(0, 3) - point).normalized();
+      const double angle = std::acos(std::clamp(ray_k.dot(ray_o), -1.0, 1.0)) / kDegToRad;
+      ranked.push_back({std::abs(angle - o.source_angle_deg), other});
     }
     std::sort(ranked.begin(), ranked.end());
     for (size_t r = 0; r < ranked.size() && static_cast<int>(r) < o.sources; ++r) sources[k].push_back(static_cast<int>(ranked[r].second));
@@ -272,37 +306,25 @@ void RunPod(const Scan& scan, StageRun& run, const PodOptions& o, const std::str
   std::vector<int> refs;
   for (size_t k = 0; k < n; ++k)
     if (reference[k]) refs.push_back(static_cast<int>(k));
-  const auto t_photo = std::chrono::steady_clock::now();
-  std::vector<DepthNormalMap> photometric(n), geometric(n);
-  {
-    Progress progress("PatchMatch photometric", refs.size());
-    for (int r : refs) {
-      photometric[static_cast<size_t>(r)] = PatchMatch(views, r, sources[static_cast<size_t>(r)], o.mvs);
-      progress.Tick();
-    }
-    progress.Finish();
+  MvsMaps mvs = MultiViewStereo(views, refs, sources, o.mvs);
+  const std::vector<DepthNormalMap>& photometric = mvs.photometric;
+  const std::vector<DepthNormalMap>& geometric = mvs.geometric;
+  const double photo_seconds = mvs.photometric_seconds, geo_seconds = mvs.geometric_seconds;
+  // Where completeness is lost: pixels with a depth after each pass (fusion adds its own counts).
+  size_t photometric_pixels = 0, geometric_pixels = 0;
+  for (int r : refs) {
+    for (float d : photometric[static_cast<size_t>(r)].depth.values) photometric_pixels += d > 0;
+    for (float d : geometric[static_cast<size_t>(r)].depth.values) geometric_pixels += d > 0;
   }
-  const double photo_seconds = Since(t_photo);
-  const auto t_geo = std::chrono::steady_clock::now();
-  if (o.mvs.geometric_iterations > 0) {
-    Progress progress("PatchMatch geometric", refs.size());
-    for (int r : refs) {
-      std::vector<int> with_maps;
-      for (int s : sources[static_cast<size_t>(r)])
-        if (photometric[static_cast<size_t>(s)].depth.width > 0) with_maps.push_back(s);
-      geometric[static_cast<size_t>(r)] = with_maps.empty() ? photometric[static_cast<size_t>(r)]
-                                                            : PatchMatch(views, r, with_maps, o.mvs, &photometric);
-      progress.Tick();
-    }
-    progress.Finish();
-  } else {
-    geometric = photometric;
-  }
-  const double geo_seconds = Since(t_geo);
+  spdlog::info("pod: depth pixels {} photometric, {} geometric of {} ({} maps)", photometric_pixels, geometric_pixels,
+               refs.size() * static_cast<size_t>(depth_width) * depth_height, refs.size());
   for (int r : refs) {
     const std::string name = sfm.images[static_cast<size_t>(r)].name;
     WriteDenseMap(run.Output("stereo/depth_maps/" + name + ".geometric.bin"), geometric[static_cast<size_t>(r)].depth);
     WriteDenseMap(run.Output("stereo/normal_maps/" + name + ".geometric.bin"), geometric[static_cast<size_t>(r)].normal);
+    // COLMAP's workspace keeps the photometric maps beside the geometric ones, so do we.
+    WriteDenseMap(run.Output("stereo/depth_maps/" + name + ".photometric.bin"), photometric[static_cast<size_t>(r)].depth);
+    WriteDenseMap(run.Output("stereo/normal_maps/" + name + ".photometric.bin"), photometric[static_cast<size_t>(r)].normal);
   }
 
   // 4. Fusion and cleanup.
@@ -324,6 +346,8 @@ void RunPod(const Scan& scan, StageRun& run, const PodOptions& o, const std::str
                   {"depth_maps", refs.size()},
                   {"depth_map_size", {depth_width, depth_height}},
                   {"poses_used", o.sfm.refine_poses ? "bundle_adjusted" : "rig"},
+                  {"depth_pixels", {{"photometric", photometric_pixels}, {"geometric", geometric_pixels},
+                                    {"total", refs.size() * static_cast<size_t>(depth_width) * depth_height}}},
                   {"fusion", {{"candidates", fusion.candidates}, {"consistent", fusion.consistent}, {"after_voxel", fusion.after_voxel},
                               {"after_workspace", fusion.after_workspace}, {"points", fusion.points}}},
                   {"seconds", {{"sift", sfm.seconds["sift"]}, {"matching", sfm.seconds["matching"]},

@@ -72,16 +72,22 @@ struct Recovery {
   double recovered = 0, median_depth_error = 1, median_normal_deg = 180;
 };
 
-Recovery Recover(const Plane& plane) {
-  const PatchMatchOptions options;
+Recovery Recover(const Plane& plane, int scales = 1) {
+  PatchMatchOptions options;
+  options.scales = scales;
   const int width = 160, height = 120;
   const double f = 150;
   std::vector<MvsView> views;
   for (double x : {0.0, -0.04, 0.04}) views.push_back(Render(plane, Eigen::Vector3d(x, 0, 0), width, height, f));
-  const DepthNormalMap photometric = PatchMatch(views, 0, {1, 2}, options);
-  // Geometric pass: every view's photometric map, as the pod pipeline does.
-  std::vector<DepthNormalMap> maps{photometric, PatchMatch(views, 1, {0, 2}, options), PatchMatch(views, 2, {0, 1}, options)};
-  const DepthNormalMap m = PatchMatch(views, 0, {1, 2}, options, &maps);
+  DepthNormalMap m;
+  if (scales == 1) {
+    const DepthNormalMap photometric = PatchMatch(views, 0, {1, 2}, options);
+    // Geometric pass: every view's photometric map, as the pod pipeline does.
+    std::vector<DepthNormalMap> maps{photometric, PatchMatch(views, 1, {0, 2}, options), PatchMatch(views, 2, {0, 1}, options)};
+    m = PatchMatch(views, 0, {1, 2}, options, &maps);
+  } else {
+    m = MultiViewStereo(views, {0, 1, 2}, {{1, 2}, {0, 2}, {0, 1}}, options).geometric[0];
+  }
   std::vector<double> depth_errors, normal_errors;
   size_t interior = 0;
   // The interior: away from the borders where the window or a source view runs out.
@@ -124,6 +130,57 @@ TEST(PatchMatch, RecoversSlantedPlane) {
   EXPECT_GE(r.recovered, kMinRecovered);
   EXPECT_LE(r.median_depth_error, kMedianRelativeDepthError);
   EXPECT_LE(r.median_normal_deg, kMedianNormalErrorDeg);
+}
+
+TEST(PatchMatch, CoarseToFineRecoversSlantedPlane) {
+  const double tilt = 30 * kPi / 180;
+  const Eigen::Vector3d normal(std::sin(tilt), 0, -std::cos(tilt));
+  const Eigen::Vector3d u = Eigen::Vector3d::UnitY().cross(normal).normalized();
+  const Recovery r = Recover({Eigen::Vector3d(0, 0, 0.5), normal, u, Eigen::Vector3d::UnitY()}, 2);
+  EXPECT_GE(r.recovered, kMinRecovered);
+  EXPECT_LE(r.median_depth_error, kMedianRelativeDepthError);
+  EXPECT_LE(r.median_normal_deg, kMedianNormalErrorDeg);
+}
+
+// A plane's map at half resolution, upsampled, lies on the same plane at every fine pixel.
+TEST(PatchMatch, UpsampledMapKeepsThePlane) {
+  MvsView fine;
+  fine.fx = fine.fy = 150;
+  fine.cx = 80;
+  fine.cy = 60;
+  fine.grey = cv::Mat(120, 160, CV_32F, cv::Scalar(0));
+  const MvsView coarse = HalveView(fine);
+  EXPECT_EQ(coarse.grey.cols, 80);
+  EXPECT_DOUBLE_EQ(coarse.fx, 75);
+  EXPECT_DOUBLE_EQ(coarse.cx, 40);
+  const Eigen::Vector3d n = Eigen::Vector3d(0.3, -0.2, -1).normalized();  // towards the camera
+  const double rho = n.dot(Eigen::Vector3d(0, 0, 0.5));
+  auto depth_at = [&](const MvsView& v, double px, double py) {
+    const Eigen::Vector3d ray((px - v.cx) / v.fx, (py - v.cy) / v.fy, 1.0);
+    return rho / n.dot(ray);
+  };
+  DepthNormalMap m;
+  m.depth.width = m.normal.width = 80;
+  m.depth.height = m.normal.height = 60;
+  m.normal.channels = 3;
+  m.depth.values.assign(80 * 60, 0);
+  m.normal.values.assign(80 * 60 * 3, 0);
+  for (int y = 0; y < 60; ++y)
+    for (int x = 0; x < 80; ++x) {
+      m.depth.At(y, x) = static_cast<float>(depth_at(coarse, x + 0.5, y + 0.5));
+      for (int c = 0; c < 3; ++c) m.normal.At(y, x, c) = static_cast<float>(n[c]);
+    }
+  m.depth.At(10, 10) = 0;  // no estimate stays no estimate
+  const DepthNormalMap up = UpsampleMap(m, coarse, fine);
+  ASSERT_EQ(up.depth.width, 160);
+  EXPECT_EQ(up.depth.At(20, 20), 0.0f);
+  double worst = 0;
+  for (int y = 0; y < 120; ++y)
+    for (int x = 0; x < 160; ++x) {
+      if (up.depth.At(y, x) == 0) continue;
+      worst = std::max(worst, std::abs(up.depth.At(y, x) - depth_at(fine, x + 0.5, y + 0.5)));
+    }
+  EXPECT_LT(worst, 1e-5);
 }
 
 TEST(PatchMatch, UntexturedImageGivesNoDepth) {

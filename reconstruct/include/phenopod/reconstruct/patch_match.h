@@ -38,6 +38,9 @@ struct PatchMatchOptions {
   double max_geometric_px = 1.0; // after the geometric pass, pixels whose mean forward-backward
                                  // error over their best views exceeds this get depth 0
   int seed = 1;                  // the random initialisation and refinement are deterministic
+  int scales = 2;                // coarse-to-fine (ACMM): 2 = a photometric + geometric pass at
+                                 // half resolution first, upsampled as the start of the full one
+  int upsampled_iterations = 2;  // geometric iterations on the upsampled maps at each finer scale
 
   void Declare(OptionSet& s);
   void Check() const;
@@ -66,5 +69,27 @@ struct DepthNormalMap {
 DepthNormalMap PatchMatch(const std::vector<MvsView>& views, int reference,
                           const std::vector<int>& sources, const PatchMatchOptions& options,
                           const std::vector<DepthNormalMap>* previous = nullptr);
+
+// Every reference's photometric and geometric maps (indexed like views; empty where no
+// reference). With options.scales == 1 this is the photometric pass of every reference, then the
+// geometric pass against those maps. With scales > 1 (after ACMM's multi-scale geometric
+// consistency): the images are halved scales-1 times; the coarsest scale runs both passes; each
+// finer scale starts from the coarser geometric maps, upsampled along their planes, and runs
+// `upsampled_iterations` geometric iterations against them; the full scale ends with the usual
+// geometric pass. Intermediate maps are not thresholded, so weakly textured pixels keep the
+// planes propagated into them at the coarse scale. `photometric` is then the full-scale
+// upsampled pass with the photometric threshold only.
+struct MvsMaps {
+  std::vector<DepthNormalMap> photometric, geometric;
+  double photometric_seconds = 0, geometric_seconds = 0;
+};
+MvsMaps MultiViewStereo(const std::vector<MvsView>& views, const std::vector<int>& references,
+                        const std::vector<std::vector<int>>& sources, const PatchMatchOptions& options);
+
+// The view at half resolution (area-averaged; intrinsics scaled, COLMAP pixel centres kept).
+MvsView HalveView(const MvsView& view);
+// A map of `coarse` resampled onto `fine` (the same camera at a finer scale): each fine pixel
+// takes the plane of the coarse pixel it lies in, intersected with its own ray.
+DepthNormalMap UpsampleMap(const DepthNormalMap& map, const MvsView& coarse, const MvsView& fine);
 
 }  // namespace phenopod
