@@ -44,8 +44,10 @@ constexpr double kDegToRad = 3.14159265358979323846 / 180.0;
 // Source views: the largest angle between the optical axes of reference and source.
 constexpr double kMaxAxisAngleDeg = 60.0;
 
-// The median depth of an image's sparse points, rounded to a centimetre so that COLMAP's
-// run-to-run variation of the points does not change it; 0.5 m without points.
+// The median depth of an image's sparse points, rounded to 5 cm so that COLMAP's run-to-run
+// variation of the points (a few mm) does not change the ranking of the sources; 0.5 m without
+// points. (Candidate angles differ by >= 0.5 deg on the pod rig, so 2.5 cm of rounding keeps
+// the order that was measured.)
 double TypicalDepth(const SparseModel& model, int image_id, const Eigen::Matrix4d& world_from_camera) {
   const Eigen::Matrix4d camera_from_world = world_from_camera.inverse();
   std::vector<double> depths;
@@ -58,7 +60,7 @@ double TypicalDepth(const SparseModel& model, int image_id, const Eigen::Matrix4
     }
   if (depths.empty()) return 0.5;
   std::nth_element(depths.begin(), depths.begin() + depths.size() / 2, depths.end());
-  return std::max(0.01, std::round(depths[depths.size() / 2] * 100.0) / 100.0);
+  return std::max(0.05, std::round(depths[depths.size() / 2] * 20.0) / 20.0);
 }
 
 double Since(std::chrono::steady_clock::time_point t) {

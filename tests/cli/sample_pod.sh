@@ -19,9 +19,11 @@ d = json.load(open(sys.argv[1]))
 marker = json.load(open(sys.argv[2]))["figures"]
 out = sys.argv[3]
 at = {s["tolerance_mm"]: s for s in d["surface"]}
-checks = [("plant accuracy at 5 mm", at[5.0]["plant_accuracy"], 0.75),
-          ("plant accuracy at 2 mm", at[2.0]["plant_accuracy"], 0.40),
-          ("accuracy at 5 mm (whole scene)", at[5.0]["accuracy"], 0.75),
+# Measured with coarse-to-fine PatchMatch (docs/reconstruct-pod.md): plant accuracy 0.845 / 0.552
+# at 5 / 2 mm, whole-scene 0.803 at 5 mm, plant completeness 0.030 at 5 mm, 20 395 points.
+checks = [("plant accuracy at 5 mm", at[5.0]["plant_accuracy"], 0.80),
+          ("plant accuracy at 2 mm", at[2.0]["plant_accuracy"], 0.50),
+          ("accuracy at 5 mm (whole scene)", at[5.0]["accuracy"], 0.78),
           ("plant completeness at 5 mm", at[5.0]["plant_completeness"], 0.02),
           ("points", d["cloud_points"], 15000),
           ("registered images", marker["sfm"]["registered"], 20)]

@@ -26,7 +26,7 @@ struct PodOptions {
   // Default: the four centre cameras and the two verged end cameras (docs/reconstruct-pod.md).
   std::string depth_cameras = "cam01,cam02,cam05,cam06,cam08,cam09";
   int sources = 4;  // source views per depth map (sharing sparse points), ranked by triangulation angle
-  double source_angle_deg = 5.0;   // the preferred triangulation angle at the reference's median sparse depth
+  double source_angle_deg = 5.0;   // the preferred triangulation angle at the reference's median sparse depth (rounded to 5 cm)
   PatchMatchOptions mvs;
   FusionOptions fusion;
 
