@@ -19,8 +19,8 @@ d = json.load(open(sys.argv[1]))
 marker = json.load(open(sys.argv[2]))["figures"]
 out = sys.argv[3]
 at = {s["tolerance_mm"]: s for s in d["surface"]}
-# Measured with coarse-to-fine PatchMatch (docs/reconstruct-pod.md): plant accuracy 0.845 / 0.552
-# at 5 / 2 mm, whole-scene 0.803 at 5 mm, plant completeness 0.030 at 5 mm, 20 395 points.
+# Measured with coarse-to-fine PatchMatch (docs/reconstruct-pod.md): plant accuracy 0.852 / 0.553
+# at 5 / 2 mm, whole-scene 0.807 at 5 mm, plant completeness 0.029 at 5 mm, 19 657 points.
 checks = [("plant accuracy at 5 mm", at[5.0]["plant_accuracy"], 0.80),
           ("plant accuracy at 2 mm", at[2.0]["plant_accuracy"], 0.50),
           ("accuracy at 5 mm (whole scene)", at[5.0]["accuracy"], 0.78),
