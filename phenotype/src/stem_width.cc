@@ -40,6 +40,8 @@ void StemWidthOptions::Declare(OptionSet& s) {
   s.Add("erode.size", &erode_size, "erosion square side, px (paper: 15)", AtLeast(1));
   s.Add("components.min_area_px", &min_area_px, "smallest component kept as a stem", AtLeast(1));
   s.Add("components.bands", &bands, "horizontal bands the mask is cut into before labelling (1 = the paper)", AtLeast(1));
+  s.Add("components.cut_edges_px", &cut_edges_px, "cut the inverted mask along Canny edges dilated by this square (0 = off, the paper)", AtLeast(0));
+  s.Add("components.min_solidity", &min_solidity, "least ratio of a component's area to its convex hull's (0 = off, the paper)", InRange(0.0, 1.0));
   s.Add("components.min_eccentricity", &min_eccentricity, "least eccentricity of a stem component", InRange(0.0, 1.0));
   s.Add("components.max_tilt_deg", &max_tilt_deg, "largest tilt of a stem component from vertical", InRange(0.0, 90.0));
   s.Add("lines", &lines, "horizontal lines the pixel width is read on (paper: N = 8)", AtLeast(1));
@@ -67,8 +69,11 @@ void StemWidthOptions::Declare(OptionSet& s) {
   s.Add("sensors.encoder_max_gap_s", &encoder_max_gap_s, "a frame this far from an encoder reading has no speed", GreaterThan(0.0));
   s.Add("sensors.lidar_max_gap_s", &lidar_max_gap_s, "a frame this far from a LIDAR scan has no distance", GreaterThan(0.0));
   s.Add("max_depth_disagreement", &max_depth_disagreement, "flow and LIDAR depths must agree within this fraction", GreaterThan(0.0));
+  s.Add("track.max_depth_disagreement", &track_max_depth_disagreement, "a track's depth from its motion must agree with LIDAR within this fraction", GreaterThan(0.0));
   s.Add("track.gate_px", &track_gate_px, "largest jump from a track's predicted position", GreaterThan(0.0));
   s.Add("track.max_missed", &track_max_missed, "frames a track may go unseen", AtLeast(0));
+  s.Add("track.merge_m", &track_merge_m, "tracks this close along the row, never seen in the same frame, are one stem (0 = off)", AtLeast(0.0));
+  s.Add("track.max_width_change", &track_max_width_change, "a detection whose width differs from a track's median by more than this fraction is not that track's (0 = off)", AtLeast(0.0));
   s.Add("track.min_frames", &min_track_frames, "frames a track needs to count as a stem", AtLeast(1));
   s.Add("track.trim_fraction", &trim_fraction, "fraction trimmed from each end for a stem's robust mean", InRange(0.0, 0.45));
   s.Add("histogram_bin_mm", &histogram_bin_mm, "bin width of the per-plot histogram", GreaterThan(0.0));
@@ -252,6 +257,9 @@ void DetectInBand(const cv::Mat& band_mask, int y0, int rows, const StemWidthOpt
     cv::convexHull(all, hull);
     cv::Mat hull_box = cv::Mat::zeros(box.size(), CV_8U);
     cv::fillConvexPoly(hull_box, hull, cv::Scalar(255));
+    // A stem's piece is nearly convex; the gaps between background clutter (more of them once
+    // the mask is cut along edges) are ragged.
+    if (area < o.min_solidity * cv::countNonZero(hull_box)) continue;
     Detection d;
     d.box = box;
     d.eccentricity = eccentricity;
@@ -291,6 +299,14 @@ std::vector<Detection> DetectStems(const cv::Mat& window_gray, const StemWidthOp
   cv::dilate(edges, mask, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(o.dilate_width, o.dilate_height)));
   cv::erode(mask, mask, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(o.erode_size, o.erode_size)));
   cv::bitwise_not(mask, mask);
+  if (o.cut_edges_px > 0) {
+    // Not in the paper: the erosion has erased the edges of leaves crossing a stem, and their
+    // smooth blades would join the stem's region; the raw edges cut them apart again. Inside a
+    // stem's white region there are no edges (else it would not be white), so widths keep.
+    cv::Mat cut;
+    cv::dilate(edges, cut, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(o.cut_edges_px, o.cut_edges_px)));
+    mask.setTo(0, cut);
+  }
   std::vector<Detection> out;
   *hull_mask = cv::Mat::zeros(window_gray.size(), CV_8U);
   // Labelled per horizontal band: a leaf whose near-horizontal edge the 25x3 / 15x15 pair erases
@@ -399,26 +415,81 @@ struct Track {
   int last_frame = 0;
   std::vector<double> flow_mm, lidar_mm, x_m;
   std::vector<double> frames, us, metres_per_frame, k;  // for the track-slope V_X
+  std::vector<double> wp;                                // pixel widths, for the width gate
+  std::vector<double> distance;                          // LIDAR camera-to-row distance per frame
 };
 
-// Pixel velocity of a track: least-squares slope of u over frames, refitted without points more
-// than 3 px off (a leaf cutting the hull shifts its centroid).
-double TrackSlope(const Track& t) {
-  std::vector<bool> use(t.us.size(), true);
-  double b = std::nan("");
-  for (int pass = 0; pass < 2; ++pass) {
-    double sn = 0, sx = 0, sy = 0, sxx = 0, sxy = 0;
-    for (size_t i = 0; i < t.us.size(); ++i) {
-      if (!use[i]) continue;
-      sn += 1; sx += t.frames[i]; sy += t.us[i]; sxx += t.frames[i] * t.frames[i]; sxy += t.frames[i] * t.us[i];
-    }
-    const double det = sn * sxx - sx * sx;
-    if (sn < 3 || det <= 0) return b;
-    b = (sn * sxy - sx * sy) / det;
-    const double a = (sy - b * sx) / sn;
-    for (size_t i = 0; i < t.us.size(); ++i) use[i] = std::abs(t.us[i] - a - b * t.frames[i]) <= 3.0;
+// Where a track's stem should be in frame n: the line through its last few centres (a single
+// frame's flow median or a centroid shifted by a crossing leaf would throw a one-step
+// prediction off), or the last centre plus the last flow while it is young.
+double PredictU(const Track& t, int n) {
+  constexpr size_t kRecent = 8;
+  const size_t m = t.us.size();
+  if (m < 3) return t.u + t.velocity * (n - t.last_frame);
+  double sn = 0, sx = 0, sy = 0, sxx = 0, sxy = 0;
+  for (size_t i = m > kRecent ? m - kRecent : 0; i < m; ++i) {
+    sn += 1; sx += t.frames[i]; sy += t.us[i]; sxx += t.frames[i] * t.frames[i]; sxy += t.frames[i] * t.us[i];
   }
-  return b;
+  const double det = sn * sxx - sx * sx;
+  if (det <= 0) return t.u + t.velocity * (n - t.last_frame);
+  const double b = (sn * sxy - sx * sy) / det;
+  return (sy - b * sx) / sn + b * n;
+}
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return std::nan("");
+  std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
+  return v[v.size() / 2];
+}
+
+// Pixel velocity of a track: the Theil-Sen slope of u over frames (the median of the pairwise
+// slopes), which a wrongly associated detection or a centroid shifted by a crossing leaf does
+// not move; a least-squares slope did (one bad frame made a stem's flow width 3.7x its LIDAR one).
+double TrackSlope(const Track& t) {
+  std::vector<double> slopes;
+  for (size_t i = 0; i < t.us.size(); ++i)
+    for (size_t j = i + 1; j < t.us.size(); ++j)
+      if (t.frames[j] != t.frames[i]) slopes.push_back((t.us[j] - t.us[i]) / (t.frames[j] - t.frames[i]));
+  if (slopes.size() < 3) return std::nan("");
+  std::nth_element(slopes.begin(), slopes.begin() + static_cast<long>(slopes.size() / 2), slopes.end());
+  return slopes[slopes.size() / 2];
+}
+
+// Tracks of one stem broken by an occlusion longer than track.max_missed: the stem's position
+// along the row is the same in both, and they never hold a detection in the same frame (two
+// stems of a row are at least a few centimetres apart). Merges such pairs, nearest first;
+// returns how many merges were made.
+int MergeTracks(std::vector<Track>* tracks, double merge_m) {
+  if (merge_m <= 0) return 0;
+  int merges = 0;
+  for (;;) {
+    double best = merge_m;
+    size_t bi = 0, bj = 0;
+    std::vector<double> x(tracks->size());
+    for (size_t i = 0; i < tracks->size(); ++i) x[i] = TrimmedMean((*tracks)[i].x_m, 0.2);
+    for (size_t i = 0; i < tracks->size(); ++i)
+      for (size_t j = i + 1; j < tracks->size(); ++j) {
+        const double d = std::abs(x[i] - x[j]);
+        if (!(d < best)) continue;
+        const auto& fi = (*tracks)[i].frames;
+        const auto& fj = (*tracks)[j].frames;
+        bool shared = false;
+        for (const double f : fi) shared = shared || std::find(fj.begin(), fj.end(), f) != fj.end();
+        if (shared) continue;
+        best = d;
+        bi = i;
+        bj = j;
+      }
+    if (!(best < merge_m)) return merges;
+    Track& a = (*tracks)[bi];
+    const Track& b = (*tracks)[bj];
+    for (auto [dst, src] : {std::pair{&a.flow_mm, &b.flow_mm}, {&a.lidar_mm, &b.lidar_mm}, {&a.x_m, &b.x_m},
+                            {&a.frames, &b.frames}, {&a.us, &b.us}, {&a.metres_per_frame, &b.metres_per_frame},
+                            {&a.k, &b.k}, {&a.wp, &b.wp}, {&a.distance, &b.distance}})
+      dst->insert(dst->end(), src->begin(), src->end());
+    tracks->erase(tracks->begin() + static_cast<long>(bj));
+    ++merges;
+  }
 }
 
 struct Stem {
@@ -507,7 +578,9 @@ void RunStemWidth(const StemWidthRequest& request) {
     const double declared = video.get(cv::CAP_PROP_FRAME_COUNT);
     cv::Mat frame, gray, window, small, prev_small, flow;
     std::vector<Track> active;
-    auto close_track = [&](const Track& t) {
+    std::vector<Track> closed;
+    auto close_track = [&](const Track& t) { closed.push_back(t); };
+    auto make_stem = [&](const Track& t) {
       if (static_cast<int>(t.flow_mm.size()) < o.min_track_frames) {
         ++counts["short_tracks"];
         return;
@@ -518,6 +591,15 @@ void RunStemWidth(const StemWidthRequest& request) {
       s.flow_mm = TrimmedMean(t.flow_mm, o.trim_fraction);
       const double slope = TrackSlope(t);
       if (o.flow_from_track && slope > o.min_flow_px) {
+        // The whole track's motion gives its depth far better than one frame's flow: a track
+        // that moves at another depth's pace is a stem of the next row (or a leaf near the
+        // camera) that the per-frame check let through.
+        std::vector<double> ratio;
+        for (size_t i = 0; i < t.k.size(); ++i) ratio.push_back(t.metres_per_frame[i] / slope * fx / t.distance[i]);
+        if (std::abs(Median(ratio) - 1) > o.track_max_depth_disagreement) {
+          ++counts["rejected_track_depth"];
+          return;
+        }
         std::vector<double> widths;
         for (size_t i = 0; i < t.k.size(); ++i) widths.push_back(1000 * t.k[i] * t.metres_per_frame[i] / slope * fx);
         s.flow_mm = TrimmedMean(widths, o.trim_fraction);
@@ -595,8 +677,14 @@ void RunStemWidth(const StemWidthRequest& request) {
       std::vector<std::pair<double, std::pair<size_t, size_t>>> pairs;
       for (size_t d = 0; d < detections.size(); ++d)
         for (size_t k = 0; k < active.size(); ++k) {
-          const double predicted = active[k].u + active[k].velocity * (n - active[k].last_frame);
+          const double predicted = PredictU(active[k], n);
           const double gap = std::abs(predicted - (detections[d].u + o.window_x));
+          // A stem keeps its width from frame to frame; a much wider detection is the stem
+          // merged with a leaf (or another object), which would drag the track off.
+          if (active[k].wp.size() >= 2 && o.track_max_width_change > 0) {
+            const double w = Median(active[k].wp);
+            if (std::abs(detections[d].wp_mean - w) > o.track_max_width_change * w) continue;
+          }
           if (gap < std::max(o.track_gate_px, 0.3 * detections[d].wp_mean)) pairs.push_back({gap, {d, k}});
         }
       std::sort(pairs.begin(), pairs.end());
@@ -625,7 +713,7 @@ void RunStemWidth(const StemWidthRequest& request) {
         int track = 0;
         if (why.empty()) {
           if (assigned[d] < 0) {
-            active.push_back(Track{next_track++, u, vx, n, {}, {}, {}, {}, {}, {}, {}});
+            active.push_back(Track{next_track++, u, vx, n, {}, {}, {}, {}, {}, {}, {}, {}, {}});
             used.push_back(true);
             assigned[d] = static_cast<int>(active.size()) - 1;
           }
@@ -638,6 +726,8 @@ void RunStemWidth(const StemWidthRequest& request) {
           tr.us.push_back(u);
           tr.metres_per_frame.push_back(*speed / cap.fps);
           tr.k.push_back(k);
+          tr.wp.push_back(det.wp_mean);
+          tr.distance.push_back(distance);
           tr.lidar_mm.push_back(w_lidar);
           // Along the row: the camera's travel plus the stem's offset from the optical axis. The
           // stem moves towards +u as the robot drives on, so it lies ahead by (cx - u) D / f.
@@ -664,6 +754,8 @@ void RunStemWidth(const StemWidthRequest& request) {
       process_cpu_seconds += ThreadCpuSeconds() - cpu0;
     }
     for (const Track& t : active) close_track(t);
+    counts["merged_tracks"] += MergeTracks(&closed, o.track_merge_m);
+    for (const Track& t : closed) make_stem(t);
     if (n == 0) throw InputError(cap.video, "no frame could be read (empty or damaged video)");
     if (declared > 0 && n < static_cast<int>(declared) - 1)
       throw InputError(cap.video, "the video stops early: read " + std::to_string(n) + " of the " +

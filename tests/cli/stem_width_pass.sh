@@ -9,14 +9,15 @@ trap 'rm -rf "$T"' EXIT
 cd "$T"
 fails=0
 check() { if eval "$2"; then echo "ok   $1"; else echo "FAIL $1"; fails=$((fails + 1)); fi; }
-# Regression bounds for this 1 m pass (17 stems), set just under what the method measured when
-# it was written (LIDAR 92.5 %, flow 90.8 %, 16 of 17 found, 2 double counts): they catch a
+# Regression bounds for this 1 m pass (17 stems), set just under what the method measured
+# (LIDAR 99.0 %, flow 99.3 %, 17 of 17 found, 1 double count; before the edge cut, solidity
+# filter, 21 px dilation and track merging: 92.5 %, 90.8 %, 16 of 17, 2): they catch a
 # regression, they are not the targets (98 % / 95 % / 90 % / 0 double counts, which
-# scripts/eval-stem-width checks on held-out 3 m plots, and which are not all met yet).
-MIN_MATCH_LIDAR=90
-MIN_MATCH_FLOW=88
-MIN_FOUND_PCT=85
-MAX_DOUBLE_COUNTS=2
+# scripts/eval-stem-width checks on held-out 3 m plots).
+MIN_MATCH_LIDAR=97
+MIN_MATCH_FLOW=97
+MIN_FOUND_PCT=94
+MAX_DOUBLE_COUNTS=1
 
 "$BIN/simulate" stem-video --out scan --seed 5 > sim.out 2>&1 || { cat sim.out; exit 1; }
 "$BIN/phenotype" stem-width --scan scan --out work > run.out 2>&1 || { cat run.out; exit 1; }

@@ -21,10 +21,18 @@ struct StemWidthOptions {
   int window_x = 0, window_y = 0, window_width = 192, window_height = 0;
   // Foreground (paper 3.1): Canny, dilate, erode, invert; tuned per crop.
   double canny_low = 40, canny_high = 120;
-  int dilate_width = 25, dilate_height = 3;  // the paper's 25x3 rectangle (width x height)
+  // The paper dilates by 25x3; 21 here: the dilation must be narrower than the thinnest stem in
+  // pixels (a 25 px one erases stems under ~25 px, 13 mm at 30 cm, and the plot mean reads high
+  // by selection). Tuned on simulated seeds 201-203 (docs/stem-width.md).
+  int dilate_width = 21, dilate_height = 3;
   int erode_size = 15;                        // the paper's 15x15
   int min_area_px = 3000;                     // component size (over the whole window height)
   int bands = 3;                              // components are found per horizontal band
+  // Cut the inverted mask along the raw Canny edges (dilated by cut_edges_px) before labelling:
+  // the 15x15 erosion erases near-horizontal edges, so a leaf crossing a stem joins the two
+  // smooth regions; cut, the stem's pieces stand alone. 0 = off (the paper).
+  int cut_edges_px = 3;
+  double min_solidity = 0.9;                  // component area / convex hull area
   double min_eccentricity = 0.8;
   double max_tilt_deg = 40;                   // orientation from vertical
   int lines = 8;                              // N horizontal lines
@@ -56,8 +64,15 @@ struct StemWidthOptions {
   // of another row (or a flow failure).
   double max_depth_disagreement = 0.5;
   // Tracking.
+  // The same check on a whole track, whose motion (its centre's Theil-Sen slope) gives depth to
+  // a few per cent (encoder noise and slip, the stem's offset from the row line).
+  double track_max_depth_disagreement = 0.25;
   double track_gate_px = 14;
   int track_max_missed = 6;
+  // Tracks of one stem broken by a long occlusion are merged when their positions along the row
+  // are this close and they never share a frame (stems of a row stand >= 3 cm apart).
+  double track_merge_m = 0.012;
+  double track_max_width_change = 0;  // fraction of the track's median pixel width; 0 = off (measured: no gain)
   int min_track_frames = 3;
   double trim_fraction = 0.2;       // each end, for a stem's robust mean over its frames
   double histogram_bin_mm = 2;
