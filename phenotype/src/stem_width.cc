@@ -56,6 +56,7 @@ void StemWidthOptions::Declare(OptionSet& s) {
   s.Add("flow.iterations", &flow_iterations, "Farneback iterations per level", AtLeast(1));
   s.Add("flow.poly_n", &flow_poly_n, "Farneback polynomial neighbourhood (5 or 7)", InRange(5, 7));
   s.Add("flow.poly_sigma", &flow_poly_sigma, "Farneback polynomial Gaussian sigma", GreaterThan(0.0));
+  s.Add("flow.margin_px", &flow_margin_px, "flow only over the candidates' columns plus this margin, px (0 = the whole window)", AtLeast(0));
   s.Add("flow.full_frame", &flow_full_frame, "compute flow on the whole frame instead of the window (slow; a baseline)");
   s.Add("flow.from_track", &flow_from_track, "a stem's V_X from its tracked centroid's slope, not per-frame Farneback medians");
   s.Add("flow.min_px", &min_flow_px, "least usable flow, px per frame", GreaterThan(0.0));
@@ -655,9 +656,27 @@ void RunStemWidth(const StemWidthRequest& request) {
         cv::Mat hull_mask;
         detections = DetectStems(window, o, &hull_mask);
         if (detections.empty()) status = "no_stem";
-        else
+        else if (o.flow_full_frame || o.flow_margin_px <= 0)
           cv::calcOpticalFlowFarneback(prev_small, small, flow, o.flow_pyr_scale, o.flow_levels, o.flow_winsize,
                                        o.flow_iterations, o.flow_poly_n, o.flow_poly_sigma, 0);
+        else {
+          // Flow only over the columns the candidates span (plus a margin for Farneback's
+          // window): the rest of the window is never sampled, and flow costs per pixel.
+          int lo = window.cols, hi = 0;
+          for (const Detection& d : detections) {
+            lo = std::min(lo, d.box.x);
+            hi = std::max(hi, d.box.x + d.box.width);
+          }
+          const int c0 = std::max(0, static_cast<int>(std::floor((lo - o.flow_margin_px) * o.flow_scale)));
+          const int c1 = std::min(small.cols, static_cast<int>(std::ceil((hi + o.flow_margin_px) * o.flow_scale)));
+          flow.create(small.size(), CV_32FC2);
+          flow.setTo(cv::Scalar::all(0));
+          cv::Mat part;
+          cv::calcOpticalFlowFarneback(prev_small.colRange(c0, c1).clone(), small.colRange(c0, c1).clone(), part,
+                                       o.flow_pyr_scale, o.flow_levels, o.flow_winsize, o.flow_iterations,
+                                       o.flow_poly_n, o.flow_poly_sigma, 0);
+          part.copyTo(flow.colRange(c0, c1));
+        }
       }
       small.copyTo(prev_small);
       const std::string prefix = cap.id + "," + std::to_string(n) + "," + Num(t, 4) + ",";
