@@ -75,6 +75,7 @@ void StemWidthOptions::Declare(OptionSet& s) {
   s.Add("track.max_missed", &track_max_missed, "frames a track may go unseen", AtLeast(0));
   s.Add("track.merge_m", &track_merge_m, "tracks this close along the row, never seen in the same frame, are one stem (0 = off)", AtLeast(0.0));
   s.Add("track.max_width_change", &track_max_width_change, "a detection whose width differs from a track's median by more than this fraction is not that track's (0 = off)", AtLeast(0.0));
+  s.Add("position.from_flow", &position_from_flow, "correct the encoder's travel by the tracked stems' motion for positions along the row");
   s.Add("track.min_frames", &min_track_frames, "frames a track needs to count as a stem", AtLeast(1));
   s.Add("track.trim_fraction", &trim_fraction, "fraction trimmed from each end for a stem's robust mean", InRange(0.0, 0.45));
   s.Add("histogram_bin_mm", &histogram_bin_mm, "bin width of the per-plot histogram", GreaterThan(0.0));
@@ -417,7 +418,7 @@ struct Track {
   std::vector<double> flow_mm, lidar_mm, x_m;
   std::vector<double> frames, us, metres_per_frame, k;  // for the track-slope V_X
   std::vector<double> wp;                                // pixel widths, for the width gate
-  std::vector<double> distance;                          // LIDAR camera-to-row distance per frame
+  std::vector<double> distance;                          // depth of the stem's axis per frame (LIDAR)
 };
 
 // Where a track's stem should be in frame n: the line through its last few centres (a single
@@ -491,6 +492,55 @@ int MergeTracks(std::vector<Track>* tracks, double merge_m) {
     tracks->erase(tracks->begin() + static_cast<long>(bj));
     ++merges;
   }
+}
+
+// The camera's travel along the row per frame, from the encoder corrected by the stems' own
+// motion. Wheel slip (a reading 5-15 % high now and then) shifts every later position by
+// centimetres, more than stems' spacing allows for matching them; a tracked stem moving at
+// `slope` px per frame at depth D says the camera moved slope D / f per frame. Each track gives
+// the encoder's scale over its frames; a frame takes the median scale of the tracks that span
+// it (the nearest track's where none does).
+std::vector<double> VisualTravel(const std::vector<Track>& tracks, const std::vector<double>& travel, double fx,
+                                 const StemWidthOptions& o) {
+  const size_t n = travel.size();
+  std::vector<std::vector<double>> scales(n);
+  for (const Track& t : tracks) {
+    if (static_cast<int>(t.frames.size()) < o.min_track_frames) continue;
+    const double slope = TrackSlope(t);
+    if (!(slope > o.min_flow_px)) continue;
+    const double first = *std::min_element(t.frames.begin(), t.frames.end());
+    const double last = *std::max_element(t.frames.begin(), t.frames.end());
+    double visual = 0, encoder = 0;
+    const double depth = Median(t.distance);
+    for (size_t f = static_cast<size_t>(first) + 1; f <= static_cast<size_t>(last) && f < n; ++f) {
+      visual += slope * depth / fx;
+      encoder += travel[f];
+    }
+    if (!(encoder > 0)) continue;
+    const double scale = visual / encoder;
+    if (std::abs(scale - 1) > o.track_max_depth_disagreement) continue;  // not a stem of this row
+    for (size_t f = static_cast<size_t>(first) + 1; f <= static_cast<size_t>(last) && f < n; ++f)
+      scales[f].push_back(scale);
+  }
+  std::vector<double> scale(n, std::nan(""));
+  for (size_t f = 0; f < n; ++f)
+    if (!scales[f].empty()) scale[f] = Median(scales[f]);
+  // Frames no track spans: the nearest spanned frame's scale, 1 where there is none at all.
+  std::vector<double> filled = scale;
+  double carry = std::nan("");
+  for (size_t f = 0; f < n; ++f) {
+    if (!std::isnan(scale[f])) carry = scale[f];
+    else filled[f] = carry;
+  }
+  carry = std::nan("");
+  for (size_t f = n; f-- > 0;) {
+    if (!std::isnan(scale[f])) carry = scale[f];
+    else if (!std::isnan(carry) && std::isnan(filled[f])) filled[f] = carry;
+  }
+  std::vector<double> x(n, 0.0);
+  for (size_t f = 0; f < n; ++f)
+    x[f] = (f ? x[f - 1] : 0.0) + travel[f] * (std::isnan(filled[f]) ? 1.0 : filled[f]);
+  return x;
 }
 
 struct Stem {
@@ -580,6 +630,7 @@ void RunStemWidth(const StemWidthRequest& request) {
     cv::Mat frame, gray, window, small, prev_small, flow;
     std::vector<Track> active;
     std::vector<Track> closed;
+    std::vector<double> camera_x;  // visually corrected camera travel per frame (position.from_flow)
     auto close_track = [&](const Track& t) { closed.push_back(t); };
     auto make_stem = [&](const Track& t) {
       if (static_cast<int>(t.flow_mm.size()) < o.min_track_frames) {
@@ -606,11 +657,19 @@ void RunStemWidth(const StemWidthRequest& request) {
         s.flow_mm = TrimmedMean(widths, o.trim_fraction);
       }
       s.lidar_mm = TrimmedMean(t.lidar_mm, o.trim_fraction);
-      s.x_m = TrimmedMean(t.x_m, o.trim_fraction);
+      if (!camera_x.empty()) {
+        std::vector<double> x;
+        for (size_t i = 0; i < t.frames.size(); ++i)
+          x.push_back(camera_x[static_cast<size_t>(t.frames[i])] + (cx - t.us[i]) * t.distance[i] / fx);
+        s.x_m = TrimmedMean(x, o.trim_fraction);
+      } else {
+        s.x_m = TrimmedMean(t.x_m, o.trim_fraction);
+      }
       stems.push_back(s);
     };
     int n = 0;
     double x_camera = 0, last_t = 0;
+    std::vector<double> travel;  // the encoder's travel into each frame, m
     std::optional<double> last_speed;
     for (;; ++n) {
       const auto decode0 = std::chrono::steady_clock::now();
@@ -642,8 +701,10 @@ void RunStemWidth(const StemWidthRequest& request) {
       }
       // The camera's travel from the encoder, for positions along the row.
       const auto speed = encoder.At(t, o.encoder_max_gap_s);
+      const double x_before = x_camera;
       if (speed && last_speed) x_camera += 0.5 * (*speed + *last_speed) * (t - last_t);
       else if (speed) x_camera += *speed * (t - last_t);
+      travel.push_back(x_camera - x_before);
       last_t = t;
       last_speed = speed;
       const auto lateral = lidar.LateralAt(t, o.lidar_max_gap_s);
@@ -746,7 +807,7 @@ void RunStemWidth(const StemWidthRequest& request) {
           tr.metres_per_frame.push_back(*speed / cap.fps);
           tr.k.push_back(k);
           tr.wp.push_back(det.wp_mean);
-          tr.distance.push_back(distance);
+          tr.distance.push_back(distance * surface);  // the axis's depth: what the centre's motion and offset scale with
           tr.lidar_mm.push_back(w_lidar);
           // Along the row: the camera's travel plus the stem's offset from the optical axis. The
           // stem moves towards +u as the robot drives on, so it lies ahead by (cx - u) D / f.
@@ -774,6 +835,7 @@ void RunStemWidth(const StemWidthRequest& request) {
     }
     for (const Track& t : active) close_track(t);
     counts["merged_tracks"] += MergeTracks(&closed, o.track_merge_m);
+    if (o.position_from_flow) camera_x = VisualTravel(closed, travel, fx, o);
     for (const Track& t : closed) make_stem(t);
     if (n == 0) throw InputError(cap.video, "no frame could be read (empty or damaged video)");
     if (declared > 0 && n < static_cast<int>(declared) - 1)

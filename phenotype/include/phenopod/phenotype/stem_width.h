@@ -75,6 +75,9 @@ struct StemWidthOptions {
   double track_merge_m = 0.012;
   double track_max_width_change = 0;  // fraction of the track's median pixel width; 0 = off (measured: no gain)
   int min_track_frames = 3;
+  // Positions along the row from the encoder's travel scaled, frame by frame, by the tracked
+  // stems' own motion (wheel slip moves encoder positions by centimetres).
+  bool position_from_flow = true;
   double trim_fraction = 0.2;       // each end, for a stem's robust mean over its frames
   double histogram_bin_mm = 2;
 
