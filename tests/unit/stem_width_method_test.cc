@@ -85,6 +85,21 @@ TEST(StemWidthForeground, WithoutTheCorrectionTheMorphologyNarrowsTheStem) {
   EXPECT_NEAR(found[0].wp_mean, 45 - (o.dilate_width - o.erode_size), kPixelWidthTolerancePx);
 }
 
+// A smooth leaf blade across the stem (its near-horizontal edges are erased by the erosion, so its
+// white region touches the stem's): the stem's pieces above and below are found as one stem, at
+// the stem's width, and the blade is not a stem.
+TEST(StemWidthForeground, LeafAcrossTheStemIsCutAway) {
+  StemWidthOptions o;
+  cv::Mat img = StemWindow(40, 70);
+  const std::vector<std::vector<cv::Point>> leaf{{{0, 200}, {191, 150}, {191, 210}, {0, 260}}};
+  cv::fillPoly(img, leaf, cv::Scalar(150));
+  cv::Mat hull;
+  const auto found = DetectStems(img, o, &hull);
+  ASSERT_EQ(found.size(), 1u);
+  EXPECT_NEAR(found[0].wp_mean, 40, kPixelWidthTolerancePx);
+  EXPECT_NEAR(found[0].u, 90, 2.0);
+}
+
 TEST(StemWidthForeground, StemCutByTheWindowSideAndBlankWindowGiveNothing) {
   StemWidthOptions o;
   cv::Mat hull;
