@@ -36,6 +36,19 @@ void PatchMatchOptions::Check() const { CheckDeclared(*this); }
 
 namespace {
 
+// A w x h map with no depth anywhere (depth 0 = none, cost 2 = worst).
+DepthNormalMap EmptyMap(int w, int h) {
+  DepthNormalMap out;
+  out.depth.width = out.normal.width = w;
+  out.depth.height = out.normal.height = h;
+  out.depth.channels = 1;
+  out.normal.channels = 3;
+  out.depth.values.assign(static_cast<size_t>(w) * h, 0.0f);
+  out.normal.values.assign(static_cast<size_t>(w) * h * 3, 0.0f);
+  out.cost.assign(static_cast<size_t>(w) * h, 2.0f);
+  return out;
+}
+
 // Deterministic per-pixel random numbers, independent of scheduling.
 struct PixelRng {
   uint64_t state;
@@ -348,14 +361,7 @@ class Solver {
   }
 
   DepthNormalMap Result(bool geometric) {
-    DepthNormalMap out;
-    out.depth.width = out.normal.width = width_;
-    out.depth.height = out.normal.height = height_;
-    out.depth.channels = 1;
-    out.normal.channels = 3;
-    out.depth.values.assign(static_cast<size_t>(width_) * height_, 0.0f);
-    out.normal.values.assign(static_cast<size_t>(width_) * height_ * 3, 0.0f);
-    out.cost.assign(static_cast<size_t>(width_) * height_, 2.0f);
+    DepthNormalMap out = EmptyMap(width_, height_);
     ParallelFor(height_, [&](int y) {
       Window w;
       for (int x = 0; x < width_; ++x) {
@@ -439,15 +445,8 @@ MvsView HalveView(const MvsView& view) {
 }
 
 DepthNormalMap UpsampleMap(const DepthNormalMap& map, const MvsView& coarse, const MvsView& fine) {
-  DepthNormalMap out;
   const int w = fine.grey.cols, h = fine.grey.rows;
-  out.depth.width = out.normal.width = w;
-  out.depth.height = out.normal.height = h;
-  out.depth.channels = 1;
-  out.normal.channels = 3;
-  out.depth.values.assign(static_cast<size_t>(w) * h, 0.0f);
-  out.normal.values.assign(static_cast<size_t>(w) * h * 3, 0.0f);
-  out.cost.assign(static_cast<size_t>(w) * h, 2.0f);
+  DepthNormalMap out = EmptyMap(w, h);
   if (map.depth.width <= 0) return out;
   const double sx = static_cast<double>(map.depth.width) / w, sy = static_cast<double>(map.depth.height) / h;
   ParallelFor(h, [&](int y) {

@@ -317,6 +317,17 @@ void MatchNeighbouringHeights(const Scan& scan, const fs::path& work, const std:
                                 "the images do not overlap (or carry no texture); nothing can be reconstructed");
 }
 
+// Counts the image's triangulated features; too few leave it unregistered, with the reason.
+bool EnoughTriangulated(const SparseImage& s, const SfmOptions& o, SfmImage* image) {
+  image->triangulated = static_cast<int>(std::count_if(s.point3d_ids.begin(), s.point3d_ids.end(), [](int64_t id) { return id >= 0; }));
+  if (image->triangulated >= o.min_triangulated) return true;
+  std::ostringstream why;
+  why << image->features << " SIFT features, " << image->triangulated << " triangulated (fewer than pod.sfm.min_triangulated = "
+      << o.min_triangulated << "): too little texture or overlap with the other images";
+  image->reason = why.str();
+  return false;
+}
+
 }  // namespace
 
 SfmResult CalibratedSfm(const Scan& scan, const fs::path& image_root, const fs::path& work,
@@ -402,18 +413,11 @@ SfmResult CalibratedSfm(const Scan& scan, const fs::path& image_root, const fs::
       continue;
     }
     const SparseImage& s = it->second;
-    image.triangulated = static_cast<int>(std::count_if(s.point3d_ids.begin(), s.point3d_ids.end(), [](int64_t id) { return id >= 0; }));
     image.refined_world_from_camera = s.WorldFromCamera();
     const Eigen::Matrix4d delta = image.nominal_world_from_camera.inverse() * image.refined_world_from_camera;
     image.moved_mm = 1000.0 * (image.refined_world_from_camera.topRightCorner<3, 1>() - image.nominal_world_from_camera.topRightCorner<3, 1>()).norm();
     image.turned_deg = Eigen::AngleAxisd(Eigen::Matrix3d(delta.topLeftCorner<3, 3>())).angle() * 180.0 / 3.14159265358979323846;
-    if (image.triangulated < o.min_triangulated) {
-      std::ostringstream why;
-      why << image.features << " SIFT features, " << image.triangulated << " triangulated (fewer than pod.sfm.min_triangulated = "
-          << o.min_triangulated << "): too little texture or overlap with the other images";
-      image.reason = why.str();
-      continue;
-    }
+    if (!EnoughTriangulated(s, o, &image)) continue;
     image.registered = true;
   }
   return result;
@@ -545,14 +549,7 @@ SfmResult UncalibratedSfm(const Scan& scan, const fs::path& image_root, const fs
       continue;
     }
     const SparseImage& s = it->second;
-    image.triangulated = static_cast<int>(std::count_if(s.point3d_ids.begin(), s.point3d_ids.end(), [](int64_t id) { return id >= 0; }));
-    if (image.triangulated < o.min_triangulated) {
-      std::ostringstream why;
-      why << image.features << " SIFT features, " << image.triangulated << " triangulated (fewer than pod.sfm.min_triangulated = "
-          << o.min_triangulated << "): too little texture or overlap with the other images";
-      image.reason = why.str();
-      continue;
-    }
+    if (!EnoughTriangulated(s, o, &image)) continue;
     image.registered = true;
     registered.push_back(k);
     align.push_back({image.capture, image.camera, s.WorldFromCamera()});
