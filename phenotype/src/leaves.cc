@@ -15,6 +15,7 @@
 #include <queue>
 
 #include "phenopod/core/labels.h"
+#include "pcl_cloud.h"
 #include "phenopod/phenotype/method.h"
 
 namespace phenopod {
@@ -58,12 +59,7 @@ LeafRegions GrowLeaves(const StemModel& stem, const std::vector<Node>& nodes, co
     }
   }
 
-  pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
-  cloud->reserve(leaf.size());
-  for (size_t i : leaf) {
-    const Eigen::Vector3d& p = pts.position[i];
-    cloud->push_back(pcl::PointXYZ(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z())));
-  }
+  const pcl::PointCloud<pcl::PointXYZ>::Ptr cloud = ToPclCloud(pts.position, leaf);
   pcl::KdTreeFLANN<pcl::PointXYZ> tree;
   tree.setInputCloud(cloud);
   const int k = std::min<int>(o.leaf_k_neighbours + 1, static_cast<int>(leaf.size()));

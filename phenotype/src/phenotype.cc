@@ -80,10 +80,12 @@ void RunPhenotype(const PhenotypeRequest& request) {
     spdlog::warn("no scan.json found through the upstream markers: scan_id '{}' from the folder name, other identity columns empty", id.scan_id);
 
   const auto started = std::chrono::steady_clock::now();
-  // Smoothing first, so that normals (when labels.ply has none) and curvature see the surface.
+  // Smoothing before the leaf curvature, so that Algorithm 1 sees the surface, not the noise.
+  // Without normals in labels.ply, the first pass gives every point its normal and curvature;
+  // the leaf curvature is redone only when smoothing moved the leaf points.
   if (!have_normals) EstimateNormalsAndCurvature(pts, request.options.normal_k, false);
   const LeafSmoothing smoothing = SmoothLeafSurface(pts, request.options);
-  EstimateNormalsAndCurvature(pts, request.options.normal_k, true);
+  if (have_normals || smoothing.moved > 0) EstimateNormalsAndCurvature(pts, request.options.normal_k, true);
   const PlantResult result = MeasurePlant(pts, request.options, labels_path.string());
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   for (const auto& w : result.warnings) spdlog::warn("{}", w);

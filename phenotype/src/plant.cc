@@ -10,6 +10,7 @@
 
 #include "phenopod/core/labels.h"
 #include "phenopod/core/logging.h"
+#include "pcl_cloud.h"
 #include "phenopod/phenotype/method.h"
 
 namespace phenopod {
@@ -23,9 +24,7 @@ Json Opt(const std::optional<double>& v) { return v ? Json(*v) : Json(nullptr); 
 std::vector<std::vector<size_t>> Components(const std::vector<Eigen::Vector3d>& pts, double edge) {
   std::vector<std::vector<size_t>> out;
   if (pts.empty()) return out;
-  pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
-  for (const auto& p : pts)
-    cloud->push_back(pcl::PointXYZ(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z())));
+  const pcl::PointCloud<pcl::PointXYZ>::Ptr cloud = ToPclCloud(pts);
   pcl::KdTreeFLANN<pcl::PointXYZ> tree;
   tree.setInputCloud(cloud);
   std::vector<int> label(pts.size(), -1), ids;
@@ -54,9 +53,7 @@ std::vector<std::vector<size_t>> Components(const std::vector<Eigen::Vector3d>& 
 // Median distance to the nearest neighbour over a subsample of the points.
 double MedianSpacing(const std::vector<Eigen::Vector3d>& pts) {
   if (pts.size() < 2) return 0;
-  pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
-  for (const auto& p : pts)
-    cloud->push_back(pcl::PointXYZ(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z())));
+  const pcl::PointCloud<pcl::PointXYZ>::Ptr cloud = ToPclCloud(pts);
   pcl::KdTreeFLANN<pcl::PointXYZ> tree;
   tree.setInputCloud(cloud);
   std::vector<double> d;

@@ -25,6 +25,7 @@
 #include <algorithm>
 
 #include "phenopod/core/labels.h"
+#include "pcl_cloud.h"
 #include "phenopod/phenotype/method.h"
 
 namespace phenopod {
@@ -68,12 +69,7 @@ LeafSmoothing SmoothLeafSurface(PlantPoints& points, const PhenotypeOptions& o) 
   for (size_t i = 0; i < points.position.size(); ++i)
     if (points.label[i] == LabelValue(Label::kLeaf)) leaf.push_back(i);
   if (leaf.size() < 10) return result;
-  pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
-  cloud->reserve(leaf.size());
-  for (size_t i : leaf) {
-    const Eigen::Vector3d& p = points.position[i];
-    cloud->push_back(pcl::PointXYZ(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z())));
-  }
+  const pcl::PointCloud<pcl::PointXYZ>::Ptr cloud = ToPclCloud(points.position, leaf);
   result.noise_m = MedianPlaneResidual(cloud, o.normal_k);
   const double radius_m = o.leaf_smoothing_radius_m;
   if (radius_m <= 0 || result.noise_m < o.leaf_smoothing_min_noise_m) return result;

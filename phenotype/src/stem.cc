@@ -18,6 +18,7 @@
 #include "phenopod/core/error.h"
 #include "phenopod/core/labels.h"
 #include "phenopod/core/logging.h"
+#include "pcl_cloud.h"
 #include "phenopod/phenotype/method.h"
 
 namespace phenopod {
@@ -88,7 +89,7 @@ std::optional<StemSegment> FitSegment(const PlantPoints& pts, const std::vector<
   for (size_t i : ids) {
     const Eigen::Vector3d& p = pts.position[i];
     const Eigen::Vector3d& n = pts.normal[i];
-    cloud->push_back(pcl::PointXYZ(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z())));
+    cloud->push_back(ToPcl(p));
     pcl::Normal pn;
     pn.normal_x = static_cast<float>(n.x());
     pn.normal_y = static_cast<float>(n.y());
@@ -170,10 +171,7 @@ void EstimateNormalsAndCurvature(PlantPoints& points, int k, bool have_normals) 
   points.curvature.assign(n, 0.0);
   if (!have_normals) points.normal.assign(n, Eigen::Vector3d::UnitZ());
   if (n < 3) return;
-  pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
-  cloud->reserve(n);
-  for (const auto& p : points.position)
-    cloud->push_back(pcl::PointXYZ(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z())));
+  const pcl::PointCloud<pcl::PointXYZ>::Ptr cloud = ToPclCloud(points.position);
   // With normals given, only the leaf points need the PCA (their curvature drives Algorithm 1).
   pcl::IndicesPtr which(new std::vector<int>);
   for (size_t i = 0; i < n; ++i)

@@ -10,6 +10,7 @@
 #include <unordered_map>
 
 #include "phenopod/core/parallel.h"
+#include "phenopod/core/ply_vectors.h"
 
 namespace phenopod {
 
@@ -194,21 +195,17 @@ PlyCloud CleanFusedPoints(std::vector<FusedPointCloudRow> points, const std::opt
   }
   rep.points = points.size();
 
-  std::vector<double> x, y, z, nx, ny, nz, grey, views_col, confidence;
+  std::vector<Eigen::Vector3d> positions, normals;
+  std::vector<double> grey, views_col, confidence;
   for (const auto& p : points) {
-    x.push_back(p.position.x()); y.push_back(p.position.y()); z.push_back(p.position.z());
-    nx.push_back(p.normal.x()); ny.push_back(p.normal.y()); nz.push_back(p.normal.z());
+    positions.push_back(p.position.cast<double>());
+    normals.push_back(p.normal.cast<double>());
     grey.push_back(std::clamp(std::round(p.intensity), 0.0f, 255.0f));
     views_col.push_back(std::min(p.views, 255));
     confidence.push_back(p.confidence);
   }
   PlyCloud cloud;
-  cloud.SetColumn("x", PlyType::kFloat32, std::move(x));
-  cloud.SetColumn("y", PlyType::kFloat32, std::move(y));
-  cloud.SetColumn("z", PlyType::kFloat32, std::move(z));
-  cloud.SetColumn("nx", PlyType::kFloat32, std::move(nx));
-  cloud.SetColumn("ny", PlyType::kFloat32, std::move(ny));
-  cloud.SetColumn("nz", PlyType::kFloat32, std::move(nz));
+  SetPointColumns(cloud, positions, normals);
   // The pod's images are grey: red = green = blue = intensity, so colour readers work too.
   cloud.SetColumn("red", PlyType::kUInt8, grey);
   cloud.SetColumn("green", PlyType::kUInt8, grey);

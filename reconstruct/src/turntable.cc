@@ -19,6 +19,7 @@
 #include "phenopod/core/error.h"
 #include "phenopod/core/logging.h"
 #include "phenopod/core/parallel.h"
+#include "phenopod/core/ply_vectors.h"
 #include "phenopod/reconstruct/ingest.h"
 
 namespace phenopod {
@@ -260,27 +261,23 @@ TurntableResult FuseTurntable(const Scan& scan, const TurntableOptions& o) {
   pcl::Indices kept;
   sor.filter(kept);
 
-  std::vector<double> x, y, z, nx, ny, nz, red, green, blue, views, confidence;
+  std::vector<Eigen::Vector3d> positions, normals;
+  std::vector<double> red, green, blue, views, confidence;
   for (const auto index : kept) {
     const VoxelSum& v = sorted[static_cast<size_t>(index)].second;
     const Eigen::Vector3d p = v.position / v.count;
     Eigen::Vector3d n = v.normal;
     n = n.norm() > 0 ? Eigen::Vector3d(n.normalized()) : Eigen::Vector3d::UnitZ();
     const int seen = __builtin_popcountll(v.frames);
-    x.push_back(p.x()); y.push_back(p.y()); z.push_back(p.z());
-    nx.push_back(n.x()); ny.push_back(n.y()); nz.push_back(n.z());
+    positions.push_back(p);
+    normals.push_back(n);
     red.push_back(std::round(v.colour.x() / v.count));
     green.push_back(std::round(v.colour.y() / v.count));
     blue.push_back(std::round(v.colour.z() / v.count));
     views.push_back(seen);
     confidence.push_back(static_cast<double>(seen) / static_cast<double>(registered));
   }
-  result.cloud.SetColumn("x", PlyType::kFloat32, std::move(x));
-  result.cloud.SetColumn("y", PlyType::kFloat32, std::move(y));
-  result.cloud.SetColumn("z", PlyType::kFloat32, std::move(z));
-  result.cloud.SetColumn("nx", PlyType::kFloat32, std::move(nx));
-  result.cloud.SetColumn("ny", PlyType::kFloat32, std::move(ny));
-  result.cloud.SetColumn("nz", PlyType::kFloat32, std::move(nz));
+  SetPointColumns(result.cloud, positions, normals);
   result.cloud.SetColumn("red", PlyType::kUInt8, std::move(red));
   result.cloud.SetColumn("green", PlyType::kUInt8, std::move(green));
   result.cloud.SetColumn("blue", PlyType::kUInt8, std::move(blue));

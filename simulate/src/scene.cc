@@ -3,6 +3,7 @@
 #include <Eigen/Geometry>
 #include <cmath>
 
+#include "phenopod/core/ply_vectors.h"
 #include "phenopod/simulate/random.h"
 
 namespace phenopod::sim {
@@ -121,7 +122,8 @@ Mesh RotatedAboutZ(const Mesh& mesh, double degrees) {
 PlyCloud SampleSurface(const Mesh& mesh, double spacing, uint64_t seed, const Eigen::Vector3d& lo,
                        const Eigen::Vector3d& hi) {
   Rng rng(seed);
-  std::vector<double> x, y, z, nx, ny, nz, label, phytomer;
+  std::vector<Eigen::Vector3d> positions, normals;
+  std::vector<double> label, phytomer;
   const double per_area = 1.0 / (spacing * spacing);
   for (size_t t = 0; t < mesh.triangle_count(); ++t) {
     const Eigen::Vector3i& tri = mesh.triangles[t];
@@ -145,19 +147,14 @@ PlyCloud SampleSurface(const Mesh& mesh, double spacing, uint64_t seed, const Ei
       if ((p.array() < lo.array()).any() || (p.array() > hi.array()).any()) continue;
       const Eigen::Vector3d n = ((1 - u - v) * mesh.normals[tri[0]] + u * mesh.normals[tri[1]] +
                                  v * mesh.normals[tri[2]]).cast<double>().normalized();
-      x.push_back(p.x()); y.push_back(p.y()); z.push_back(p.z());
-      nx.push_back(n.x()); ny.push_back(n.y()); nz.push_back(n.z());
+      positions.push_back(p);
+      normals.push_back(n);
       label.push_back(LabelValue(mesh.triangle_label[t]));
       phytomer.push_back(mesh.triangle_phytomer[t]);
     }
   }
   PlyCloud cloud;
-  cloud.SetColumn("x", PlyType::kFloat32, std::move(x));
-  cloud.SetColumn("y", PlyType::kFloat32, std::move(y));
-  cloud.SetColumn("z", PlyType::kFloat32, std::move(z));
-  cloud.SetColumn("nx", PlyType::kFloat32, std::move(nx));
-  cloud.SetColumn("ny", PlyType::kFloat32, std::move(ny));
-  cloud.SetColumn("nz", PlyType::kFloat32, std::move(nz));
+  SetPointColumns(cloud, positions, normals);
   cloud.SetColumn("label", PlyType::kUInt8, std::move(label));
   cloud.SetColumn("phytomer", PlyType::kInt32, std::move(phytomer));
   return cloud;
