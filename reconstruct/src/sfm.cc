@@ -31,6 +31,9 @@ void SfmOptions::Declare(OptionSet& s) {
               "pairs across neighbouring heights: same_camera = each camera with itself; all = every camera pair");
   s.Add("pod.sfm.min_triangulated", &min_triangulated, "an image with fewer triangulated features is not registered", InRange(1, 100000));
   s.Add("pod.sfm.refine_poses", &refine_poses, "the dense stage uses the bundle-adjusted poses instead of the rig's");
+  s.AddChoice("pod.sfm.bundle_adjustment", &bundle_adjustment, {{"rig", PoseAdjustment::kRig}, {"free", PoseAdjustment::kFree}},
+              "calibrated rigs: rig = one pose per height, the rig's relative poses held (rig_bundle_adjuster); "
+              "free = every image posed on its own (bundle_adjuster)");
   s.Add("pod.sfm.threads", &threads, "threads of COLMAP's SIFT extraction, matching and mapper", InRange(1, 256));
   s.AddChoice("pod.sfm.mapper_camera_model", &mapper_camera_model,
               {{"SIMPLE_PINHOLE", CameraModel::kSimplePinhole}, {"PINHOLE", CameraModel::kPinhole},
@@ -80,6 +83,7 @@ Json SfmResult::Figures() const {
     for (const auto& m : other_models) others.push_back({{"model", m.index}, {"images", m.images}, {"points3d", m.points}});
     out["other_models"] = others;
   }
+  out["bundle_adjustment"] = bundle_adjustment;
   out["ba_initial_cost_px"] = ba_initial_px;
   out["ba_final_cost_px"] = ba_final_px;
   return out;
@@ -328,6 +332,79 @@ bool EnoughTriangulated(const SparseImage& s, const SfmOptions& o, SfmImage* ima
   return false;
 }
 
+// COLMAP's rig_bundle_adjuster on the triangulated model, with the rig held rigid: every arm
+// height is one snapshot of the calibrated rig, the cameras' relative poses (pod_from_camera)
+// stay as calibrated, and only one pose per height moves. Why not plain bundle_adjuster: with
+// every image posed freely it slides along directions the reprojection cost hardly sees. On the
+// pod sample's exact simulated poses it moved cameras by up to 2.4 mm and 0.18 deg (0.175 to
+// 0.215 deg from run to run) for a 0.7 % lower cost; the rig adjustment moved them by at most
+// 0.6 mm and 0.04 deg, at the same cost (docs/reconstruct-pod.md).
+// rig_bundle_adjuster (COLMAP 3.8 src/exe/sfm.cc, ReadCameraRigConfig) finds an image's rig
+// camera by a substring of its name and its snapshot by what follows that substring, and wants a
+// COLMAP camera of its own per rig camera. Our names ("h00/cam03.png") and shared cameras fit
+// neither, so the model goes in renamed ("rig003/snap001"), one camera per rig camera, and comes
+// back with the original names and camera ids. Images of a height whose reference camera did not
+// register keep independent poses (COLMAP's rule).
+SparseModel RigBundleAdjust(const Scan& scan, const SfmResult& sfm, const fs::path& work, const std::string& colmap,
+                            const std::vector<std::string>& extra_args, const fs::path& ba_log) {
+  const SparseModel& in = sfm.rig_model;
+  std::map<std::string, int> rig_camera_id, snapshot_of;
+  for (size_t k = 0; k < scan.captures.size(); ++k) snapshot_of[scan.captures[k].id] = static_cast<int>(k);
+  SparseModel rig;
+  std::map<int, const SfmImage*> by_id;
+  for (const auto& image : sfm.images) by_id[image.image_id] = &image;
+  for (const auto& [id, s] : in.images) {
+    const SfmImage& image = *by_id.at(id);
+    auto [it, fresh] = rig_camera_id.try_emplace(image.camera, static_cast<int>(rig_camera_id.size()) + 1);
+    if (fresh) rig.cameras[it->second] = SparseCamera{it->second, in.cameras.at(s.camera_id).intrinsics};
+    SparseImage r = s;
+    r.camera_id = it->second;
+    char name[64];
+    std::snprintf(name, sizeof name, "rig%03d/snap%03d", it->second, snapshot_of.at(image.capture));
+    r.name = name;
+    rig.images[id] = r;
+  }
+  rig.points = in.points;
+  // The reference camera is the first rig camera (in rig.json order) that registered anywhere.
+  const RigCamera* ref = nullptr;
+  for (const auto& camera : scan.rig->cameras)
+    if (!ref && rig_camera_id.count(camera.name)) ref = &camera;
+  Json cameras = Json::array();
+  for (const auto& [name, id] : rig_camera_id) {
+    // COLMAP's rel_qvec/rel_tvec map rig (= reference camera) coordinates to this camera's.
+    const Eigen::Matrix4d camera_from_ref = scan.rig->Find(name)->pod_from_camera->inverse() * *ref->pod_from_camera;
+    const Eigen::Quaterniond q(Eigen::Matrix3d(camera_from_ref.topLeftCorner<3, 3>()));
+    char prefix[16];
+    std::snprintf(prefix, sizeof prefix, "rig%03d/", id);
+    cameras.push_back({{"camera_id", id}, {"image_prefix", prefix},
+                       {"rel_qvec", {q.w(), q.x(), q.y(), q.z()}},
+                       {"rel_tvec", {camera_from_ref(0, 3), camera_from_ref(1, 3), camera_from_ref(2, 3)}}});
+  }
+  const fs::path rig_in = work / "rig_input", rig_out = work / "rig_adjusted", config = work / "rig_config.json";
+  WriteSparseModelText(rig_in, rig);
+  WriteJsonAtomic(config, Json::array({{{"ref_camera_id", rig_camera_id.at(ref->name)}, {"cameras", cameras}}}));
+  fs::create_directories(rig_out);
+  fs::create_directories(work / "rig_adjusted_text");
+  std::vector<std::string> argv = {colmap, "rig_bundle_adjuster", "--input_path", rig_in.string(), "--output_path", rig_out.string(),
+                                   "--rig_config_path", config.string(), "--estimate_rig_relative_poses", "0",
+                                   "--RigBundleAdjustment.refine_relative_poses", "0"};
+  argv.insert(argv.end(), extra_args.begin(), extra_args.end());
+  RunLoggedCommand(argv, ba_log);
+  RunLoggedCommand({colmap, "model_converter", "--input_path", rig_out.string(), "--output_path", (work / "rig_adjusted_text").string(),
+                    "--output_type", "TXT"},
+                   work / "colmap.log");
+  SparseModel out = ReadSparseModelText(work / "rig_adjusted_text");
+  out.cameras = in.cameras;
+  for (auto& [id, s] : out.images) {
+    const auto original = in.images.find(id);
+    if (original == in.images.end()) throw InternalError("rig_bundle_adjuster returned image " + std::to_string(id) + ", which it was not given");
+    s.camera_id = original->second.camera_id;
+    s.name = original->second.name;
+  }
+  WriteSparseModelText(work / "adjusted_text", out);
+  return out;
+}
+
 }  // namespace
 
 SfmResult CalibratedSfm(const Scan& scan, const fs::path& image_root, const fs::path& work,
@@ -371,7 +448,6 @@ SfmResult CalibratedSfm(const Scan& scan, const fs::path& image_root, const fs::
   WriteSparseModelText(work / "known", known);
   fs::create_directories(work / "triangulated");
   fs::create_directories(work / "adjusted");
-  fs::create_directories(work / "adjusted_text");
   auto t = std::chrono::steady_clock::now();
   try {
     RunLoggedCommand({colmap, "point_triangulator", "--database_path", db.string(), "--image_path", image_root.string(),
@@ -386,17 +462,6 @@ SfmResult CalibratedSfm(const Scan& scan, const fs::path& image_root, const fs::
   result.seconds["triangulation"] = Since(t);
   t = std::chrono::steady_clock::now();
   const fs::path ba_log = work / "bundle_adjuster.log";
-  RunLoggedCommand({colmap, "bundle_adjuster", "--input_path", (work / "triangulated").string(), "--output_path",
-                    (work / "adjusted").string(), "--BundleAdjustment.refine_focal_length", "0",
-                    "--BundleAdjustment.refine_principal_point", "0", "--BundleAdjustment.refine_extra_params", "0"},
-                   ba_log);
-  result.seconds["bundle_adjustment"] = Since(t);
-  result.ba_initial_px = ParseBaCost(ba_log, "Initial");
-  result.ba_final_px = ParseBaCost(ba_log, "Final");
-  RunLoggedCommand({colmap, "model_converter", "--input_path", (work / "adjusted").string(), "--output_path",
-                    (work / "adjusted_text").string(), "--output_type", "TXT"},
-                   log);
-  result.model = ReadSparseModelText(work / "adjusted_text");
   fs::create_directories(work / "triangulated_text");
   RunLoggedCommand({colmap, "model_converter", "--input_path", (work / "triangulated").string(), "--output_path",
                     (work / "triangulated_text").string(), "--output_type", "TXT"},
@@ -405,6 +470,23 @@ SfmResult CalibratedSfm(const Scan& scan, const fs::path& image_root, const fs::
   if (result.rig_model.points.empty())
     throw InputError(scan.file, "no 3-D point could be triangulated from " + std::to_string(result.verified_pairs) +
                                     " verified pair(s): the images do not overlap (or carry no texture)");
+  const std::vector<std::string> fixed_intrinsics = {"--BundleAdjustment.refine_focal_length", "0", "--BundleAdjustment.refine_principal_point", "0",
+                                                     "--BundleAdjustment.refine_extra_params", "0"};
+  result.bundle_adjustment = o.bundle_adjustment == PoseAdjustment::kRig ? "rig" : "free";
+  if (o.bundle_adjustment == PoseAdjustment::kRig) {
+    result.model = RigBundleAdjust(scan, result, work, colmap, fixed_intrinsics, ba_log);
+  } else {
+    std::vector<std::string> argv = {colmap, "bundle_adjuster", "--input_path", (work / "triangulated").string(), "--output_path", (work / "adjusted").string()};
+    argv.insert(argv.end(), fixed_intrinsics.begin(), fixed_intrinsics.end());
+    RunLoggedCommand(argv, ba_log);
+    RunLoggedCommand({colmap, "model_converter", "--input_path", (work / "adjusted").string(), "--output_path",
+                      (work / "adjusted_text").string(), "--output_type", "TXT"},
+                     log);
+    result.model = ReadSparseModelText(work / "adjusted_text");
+  }
+  result.seconds["bundle_adjustment"] = Since(t);
+  result.ba_initial_px = ParseBaCost(ba_log, "Initial");
+  result.ba_final_px = ParseBaCost(ba_log, "Final");
 
   for (auto& image : result.images) {
     const auto it = result.model.images.find(image.image_id);
@@ -427,6 +509,7 @@ SfmResult UncalibratedSfm(const Scan& scan, const fs::path& image_root, const fs
                           const std::string& colmap, const SfmOptions& o) {
   SfmResult result;
   result.uncalibrated = true;
+  result.bundle_adjustment = "mapper";
   fs::remove_all(work);
   fs::create_directories(work);
   const fs::path db = work / "database.db";

@@ -27,9 +27,12 @@ checks = [("plant accuracy at 5 mm", at[5.0]["plant_accuracy"], 0.80),
           ("plant completeness at 5 mm", at[5.0]["plant_completeness"], 0.02),
           ("points", d["cloud_points"], 15000),
           ("registered images", marker["sfm"]["registered"], 20)]
-# Bundle adjustment may not move the exact simulated rig poses far (measured: max 2.0 mm, 0.13 deg).
+# The rig bundle adjustment may not move the exact simulated rig poses far (measured: max
+# 0.55-0.61 mm, 0.036-0.041 deg; the free bundle_adjuster moved them 2.4 mm, 0.18-0.22 deg).
 refinement = marker["sfm"]["pose_refinement"]
-for key, bound in (("max_moved_mm", 3.0), ("max_turned_deg", 0.2)):
+if marker["sfm"]["bundle_adjustment"] != "rig":
+    print("FAIL sfm.bundle_adjustment is %r, not 'rig' (the default)" % marker["sfm"]["bundle_adjustment"]); checks.append(("rig", 0, 1))
+for key, bound in (("max_moved_mm", 1.5), ("max_turned_deg", 0.1)):
     ok = refinement[key] <= bound
     print(f"{'ok  ' if ok else 'FAIL'} bundle adjustment {key}: {refinement[key]} (<= {bound})")
     if not ok: checks.append((key, 0, 1))

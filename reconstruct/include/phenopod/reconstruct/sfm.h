@@ -3,7 +3,8 @@
 // (CPU only: every SIFT step gets use_gpu 0): SIFT with the rig's fixed intrinsics, matching of a
 // pair list restricted to the same and the neighbouring arm heights (never exhaustive), a model
 // with the known poses and the image ids COLMAP's database assigned, point_triangulator, then
-// bundle_adjuster with the intrinsics fixed. Uncalibrated rigs (no params or no pod_from_camera)
+// rig_bundle_adjuster (one pose per height, the rig held rigid; or bundle_adjuster, every image on
+// its own) with the intrinsics fixed. Uncalibrated rigs (no params or no pod_from_camera)
 // go through COLMAP's incremental mapper on the same pair list instead, and the model is then put
 // into the metric world frame from the scan's cues (metric_alignment.h).
 
@@ -28,6 +29,12 @@ enum class CrossHeightPairs {
   kAll,         // every camera with every camera of the neighbouring heights
 };
 
+// How the calibrated mode's bundle adjustment poses the images (intrinsics always fixed).
+enum class PoseAdjustment {
+  kRig,   // one pose per arm height; the rig's relative poses held (COLMAP rig_bundle_adjuster)
+  kFree,  // every image on its own (COLMAP bundle_adjuster): slides along weakly seen directions
+};
+
 struct SfmOptions {
   static constexpr const char* kSection = "reconstruct";  // keys under reconstruct.pod.sfm
 
@@ -35,6 +42,7 @@ struct SfmOptions {
   CrossHeightPairs cross_height = CrossHeightPairs::kSameCamera;
   int min_triangulated = 40;          // an image with fewer triangulated features is unregistered
   bool refine_poses = false;          // dense stage uses the bundle-adjusted poses (else the rig's)
+  PoseAdjustment bundle_adjustment = PoseAdjustment::kRig;  // calibrated mode only
   int threads = 2;                    // COLMAP's SIFT, matching and mapper threads
   // Uncalibrated mode: the scale cues' RMS relative residual above which the scale is refused
   // (the cues disagree: a wrong arm_height_m, a rig that changed, or a broken reconstruction).
@@ -78,6 +86,7 @@ struct SfmResult {
   bool uncalibrated = false;
   std::vector<SfmImage> images;
   SparseModel model;        // after bundle adjustment (uncalibrated: the mapper's, aligned), ids as in the database
+  std::string bundle_adjustment;  // "rig" or "free" (calibrated), "mapper" (uncalibrated)
   SparseModel rig_model;    // the rig's poses with the points triangulated from them (uncalibrated: = model)
   MetricAlignment alignment;          // uncalibrated: how the mapper's model was made metric
   std::vector<OtherModel> other_models;  // uncalibrated: the mapper's smaller models, not used
