@@ -206,10 +206,20 @@ class PlyParser {
   }
 
   // ---- binary ----
-  double ReadBinary(PlyType type, bool big, size_t* pos, const std::string& what) {
+  // Which value is being read, for error messages. Kept as pointers and an index and only turned
+  // into text on failure: building the string for every value was most of the read time of a
+  // 530k-point cloud (perf: string appends and malloc per property).
+  struct ValueWhere {
+    const std::string* element;
+    uint64_t item;
+    const std::string* property;
+    std::string Text() const { return "element '" + *element + "' #" + std::to_string(item) + ", property '" + *property + "'"; }
+  };
+
+  double ReadBinary(PlyType type, bool big, size_t* pos, const ValueWhere& what) {
     const size_t size = Info(type).size;
     if (*pos + size > bytes_.size())
-      FailByte(*pos, "truncated body: file ends inside " + what);
+      FailByte(*pos, "truncated body: file ends inside " + what.Text());
     unsigned char raw[8];
     std::memcpy(raw, bytes_.data() + *pos, size);
     if (big) std::reverse(raw, raw + size);
@@ -244,20 +254,20 @@ class PlyParser {
     token->length = *pos - start;
     return true;
   }
-  double ReadAscii(PlyType type, size_t* pos, const std::string& what) {
+  double ReadAscii(PlyType type, size_t* pos, const ValueWhere& what) {
     Token t;
-    if (!NextToken(pos, &t)) FailLine(line_, "truncated body: file ends before " + what);
+    if (!NextToken(pos, &t)) FailLine(line_, "truncated body: file ends before " + what.Text());
     std::string text(t.begin, t.length);
     char* end = nullptr;
     errno = 0;
     double v = std::strtod(text.c_str(), &end);
     if (end != text.c_str() + text.size())
-      FailLine(line_, "'" + text + "' is not a number (" + what + ")");
+      FailLine(line_, "'" + text + "' is not a number (" + what.Text() + ")");
     if (!IsFloat(type)) {
       double lo, hi;
       IntegerRange(type, &lo, &hi);
       if (v != std::floor(v) || v < lo || v > hi)
-        FailLine(line_, "'" + text + "' is not a valid " + std::string(Info(type).canonical) + " (" + what + ")");
+        FailLine(line_, "'" + text + "' is not a valid " + std::string(Info(type).canonical) + " (" + what.Text() + ")");
     }
     return v;
   }
@@ -289,7 +299,7 @@ class PlyParser {
       for (uint64_t item = 0; item < e.count; ++item) {
         for (size_t pi = 0; pi < e.properties.size(); ++pi) {
           const PropertyDecl& p = e.properties[pi];
-          const std::string what = "element '" + e.name + "' #" + std::to_string(item) + ", property '" + p.name + "'";
+          const ValueWhere what{&e.name, item, &p.name};
           if (!p.is_list) {
             const double v = ascii ? ReadAscii(p.type, &pos, what) : ReadBinary(p.type, big, &pos, what);
             if (is_vertex) columns[pi].push_back(v);
@@ -297,21 +307,21 @@ class PlyParser {
           }
           const size_t count_at = pos;
           const double n = ascii ? ReadAscii(p.count_type, &pos, what) : ReadBinary(p.count_type, big, &pos, what);
-          if (n < 0) FailByte(count_at, "negative list length in " + what);
+          if (n < 0) FailByte(count_at, "negative list length in " + what.Text());
           const uint64_t count = static_cast<uint64_t>(n);
           if (!ascii && count * Info(p.type).size > bytes_.size() - pos)
-            FailByte(count_at, "truncated body: list of " + std::to_string(count) + " items in " + what + " runs past the end of the file");
+            FailByte(count_at, "truncated body: list of " + std::to_string(count) + " items in " + what.Text() + " runs past the end of the file");
           // In ASCII each item after the count takes at least 2 bytes (" 0"). Checked before the
           // reserve below, so a huge declared length cannot allocate.
           if (ascii && count > (bytes_.size() - pos) / 2)
-            FailLine(line_, "truncated body: list of " + std::to_string(count) + " items in " + what + " runs past the end of the file");
+            FailLine(line_, "truncated body: list of " + std::to_string(count) + " items in " + what.Text() + " runs past the end of the file");
           std::vector<uint32_t> indices;
           const bool keep = is_face && static_cast<int>(pi) == face_list;
           if (keep) indices.reserve(count);
           for (uint64_t k = 0; k < count; ++k) {
             const double v = ascii ? ReadAscii(p.type, &pos, what) : ReadBinary(p.type, big, &pos, what);
             if (keep) {
-              if (v < 0 || v != std::floor(v)) FailByte(count_at, "invalid vertex index in " + what);
+              if (v < 0 || v != std::floor(v)) FailByte(count_at, "invalid vertex index in " + what.Text());
               indices.push_back(static_cast<uint32_t>(v));
             }
           }
