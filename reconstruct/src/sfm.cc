@@ -447,7 +447,6 @@ SfmResult CalibratedSfm(const Scan& scan, const fs::path& image_root, const fs::
   }
   WriteSparseModelText(work / "known", known);
   fs::create_directories(work / "triangulated");
-  fs::create_directories(work / "adjusted");
   auto t = std::chrono::steady_clock::now();
   try {
     RunLoggedCommand({colmap, "point_triangulator", "--database_path", db.string(), "--image_path", image_root.string(),
@@ -476,9 +475,11 @@ SfmResult CalibratedSfm(const Scan& scan, const fs::path& image_root, const fs::
   if (o.bundle_adjustment == PoseAdjustment::kRig) {
     result.model = RigBundleAdjust(scan, result, work, colmap, fixed_intrinsics, ba_log);
   } else {
+    fs::create_directories(work / "adjusted");
     std::vector<std::string> argv = {colmap, "bundle_adjuster", "--input_path", (work / "triangulated").string(), "--output_path", (work / "adjusted").string()};
     argv.insert(argv.end(), fixed_intrinsics.begin(), fixed_intrinsics.end());
     RunLoggedCommand(argv, ba_log);
+    fs::create_directories(work / "adjusted_text");
     RunLoggedCommand({colmap, "model_converter", "--input_path", (work / "adjusted").string(), "--output_path",
                       (work / "adjusted_text").string(), "--output_type", "TXT"},
                      log);
