@@ -105,7 +105,7 @@ set_tests_properties(crop_pass_end_to_end PROPERTIES TIMEOUT 300)
 
 # Individual leaves from RGB-D frames (issue #9): known-answer measures and a simulated frame.
 phenopod_add_test(leaves_tests
-  SOURCES unit/leaves_segment_test.cc
+  SOURCES unit/leaves_segment_test.cc unit/leaves_mean_shift_test.cc
   DEPENDS phenopod_segment phenopod_simulate)
 add_test(NAME leaves_cli_bad_input
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/leaves_bad_input.sh ${CMAKE_BINARY_DIR}/bin)

@@ -12,6 +12,7 @@
 #include "phenopod/core/error.h"
 #include "phenopod/core/logging.h"
 #include "phenopod/segment/leaves.h"
+#include "phenopod/segment/leaves_mean_shift.h"
 
 namespace phenopod {
 
@@ -21,7 +22,9 @@ void LeavesOptions::Declare(OptionSet& s) {
   s.AddOrdered("leaves.depth_min_m", &depth_min_m, "leaves.depth_max_m", &depth_max_m, true);
   s.Add("leaves.mean_shift.spatial_radius", &spatial_radius, "mean shift spatial radius s_p, px (paper: 12)", InRange(1, 64));
   s.Add("leaves.mean_shift.range_radius", &range_radius, "mean shift range radius s_r, 8-bit grey levels (paper: 6)", InRange(1, 128));
-  s.Add("leaves.mean_shift.pyramid_levels", &pyramid_levels, "pyrMeanShiftFiltering maxLevel (0 = full resolution)", InRange(0, 4));
+  s.AddChoice("leaves.mean_shift.impl", &mean_shift_impl, {{"grey", MeanShiftImpl::kGrey}, {"opencv", MeanShiftImpl::kOpenCv}},
+              "mean shift filter: grey (ours, one channel, full resolution) or opencv (pyrMeanShiftFiltering)");
+  s.Add("leaves.mean_shift.pyramid_levels", &pyramid_levels, "pyrMeanShiftFiltering maxLevel with impl opencv (0 = full resolution; grey is always full resolution)", InRange(0, 4));
   s.Add("leaves.mean_shift.scale", &mean_shift_scale, "grid of the mean shift filter relative to the image (1 = the paper's full resolution)", InRange(0.2, 1.0));
   s.Add("leaves.mean_shift.merge_levels", &segment_merge_levels, "filtered grey difference that still joins a segment", InRange(0, 32));
   s.AddChoice("leaves.vegetation.index", &index,
@@ -65,21 +68,30 @@ float Index(VegetationIndex index, float r, float g, float b) {
   return 0;
 }
 
-// Depth mapped to 8 bits as the paper's OpenCV pipeline did (0 = no reading), replicated into 3
-// channels because pyrMeanShiftFiltering takes CV_8UC3 only.
+// Depth mapped to 8 bits as the paper's OpenCV pipeline did (0 = no reading).
 cv::Mat GreyDepth(const LeafFrame& f, const LeavesOptions& o) {
-  cv::Mat grey(f.height, f.width, CV_8UC3);
+  cv::Mat grey(f.height, f.width, CV_8UC1);
   const double scale = 254.0 / (o.depth_max_m - o.depth_min_m);
   for (int r = 0; r < f.height; ++r) {
-    cv::Vec3b* row = grey.ptr<cv::Vec3b>(r);
+    uint8_t* row = grey.ptr<uint8_t>(r);
     for (int c = 0; c < f.width; ++c) {
       const float z = f.z[static_cast<size_t>(r) * f.width + c];
       uint8_t v = 0;
       if (z == z && z >= o.depth_min_m && z <= o.depth_max_m) v = static_cast<uint8_t>(1 + std::lround((z - o.depth_min_m) * scale));
-      row[c] = cv::Vec3b(v, v, v);
+      row[c] = v;
     }
   }
   return grey;
+}
+
+// cv::pyrMeanShiftFiltering takes CV_8UC3 only: the grey replicated, and the result back to one
+// channel.
+cv::Mat OpenCvMeanShift(const cv::Mat& grey, double sp, double sr, int levels) {
+  cv::Mat bgr, filtered, out;
+  cv::cvtColor(grey, bgr, cv::COLOR_GRAY2BGR);
+  cv::pyrMeanShiftFiltering(bgr, filtered, sp, sr, levels);
+  cv::extractChannel(filtered, out, 0);
+  return out;
 }
 
 // OpenCV compares colours by Euclidean distance over 3 channels; for a grey replicated 3 times
@@ -95,9 +107,9 @@ int LabelSegments(const cv::Mat& filtered, int tolerance, cv::Mat* labels) {
   int next = 0;
   const int w = filtered.cols, h = filtered.rows;
   int* lab = labels->ptr<int>(0);
-  const cv::Vec3b* g = filtered.ptr<cv::Vec3b>(0);
+  const uint8_t* g = filtered.ptr<uint8_t>(0);
   for (int start = 0; start < w * h; ++start) {
-    if (lab[start] || g[start][0] == 0) continue;
+    if (lab[start] || g[start] == 0) continue;
     lab[start] = ++next;
     queue.clear();
     queue.push_back(start);
@@ -105,8 +117,8 @@ int LabelSegments(const cv::Mat& filtered, int tolerance, cv::Mat* labels) {
       const int p = queue[q], px = p % w, py = p / w;
       const int nb[4] = {px > 0 ? p - 1 : -1, px + 1 < w ? p + 1 : -1, py > 0 ? p - w : -1, py + 1 < h ? p + w : -1};
       for (int n : nb) {
-        if (n < 0 || lab[n] || g[n][0] == 0) continue;
-        if (std::abs(int(g[n][0]) - int(g[p][0])) > tolerance) continue;
+        if (n < 0 || lab[n] || g[n] == 0) continue;
+        if (std::abs(int(g[n]) - int(g[p])) > tolerance) continue;
         lab[n] = next;
         queue.push_back(n);
       }
@@ -167,14 +179,6 @@ int Sign(float x) { return (x > 0) - (x < 0); }
 
 }  // namespace
 
-double MeanShiftBaselineMs(const LeafFrame& frame, const LeavesOptions& o) {
-  const cv::Mat grey = GreyDepth(frame, o);
-  cv::Mat filtered;
-  const auto t = Clock::now();
-  cv::pyrMeanShiftFiltering(grey, filtered, o.spatial_radius, OpenCvRange(o), 0);
-  return Ms(t);
-}
-
 LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   const int w = f.width, h = f.height;
   const size_t n = static_cast<size_t>(w) * h;
@@ -188,21 +192,24 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   // 1. Mean shift on the 8-bit depth, segments, vegetation test per segment.
   auto t = Clock::now();
   const cv::Mat grey = GreyDepth(f, o);
+  // Ours by default: the one-channel filter, identical to OpenCV's at maxLevel 0 and about 20
+  // times faster (leaves_mean_shift.h); OpenCV's own stays selectable for the bench baseline.
+  auto filter = [&](const cv::Mat& g, double sp) {
+    if (o.mean_shift_impl == MeanShiftImpl::kGrey) return MeanShiftGrey(g, std::max(1, int(std::lround(sp))), o.range_radius, true);
+    return OpenCvMeanShift(g, std::max(1.0, sp), OpenCvRange(o), o.pyramid_levels);
+  };
   cv::Mat filtered;
   if (o.mean_shift_scale < 1.0) {
     // Speed: the filter on a reduced grid with s_p scaled alike, its modes carried back to
-    // full resolution (nearest). The paper ran it at full resolution (2289.7 ms a frame);
-    // scripts/bench-leaves measures both, and the rates are compared in docs/leaves.md.
-    cv::Mat small_grey, small_filtered;
+    // full resolution (nearest). The paper ran it at full resolution; scripts/bench-leaves
+    // measures both.
+    cv::Mat small_grey;
     cv::resize(grey, small_grey, {}, o.mean_shift_scale, o.mean_shift_scale, cv::INTER_NEAREST);
-    cv::pyrMeanShiftFiltering(small_grey, small_filtered, std::max(1.0, o.spatial_radius * o.mean_shift_scale), OpenCvRange(o),
-                              o.pyramid_levels);
-    cv::resize(small_filtered, filtered, grey.size(), 0, 0, cv::INTER_NEAREST);
+    cv::resize(filter(small_grey, o.spatial_radius * o.mean_shift_scale), filtered, grey.size(), 0, 0, cv::INTER_NEAREST);
   } else {
-    cv::pyrMeanShiftFiltering(grey, filtered, o.spatial_radius, OpenCvRange(o), o.pyramid_levels);
+    filtered = filter(grey, o.spatial_radius);
   }
-  for (size_t i = 0; i < n; ++i)  // pixels without depth stay background
-    if (grey.ptr<cv::Vec3b>(0)[i][0] == 0) filtered.ptr<cv::Vec3b>(0)[i] = cv::Vec3b(0, 0, 0);
+  filtered.setTo(0, grey == 0);  // pixels without depth stay background
   cv::Mat seg;
   const int segments = LabelSegments(filtered, o.segment_merge_levels, &seg);
   res.times.mean_shift_ms = Ms(t);

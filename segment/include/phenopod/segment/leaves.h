@@ -21,6 +21,7 @@
 namespace phenopod {
 
 enum class VegetationIndex { kExG, kExGR, kNGRDI };
+enum class MeanShiftImpl { kGrey, kOpenCv };
 
 struct LeavesOptions {
   static constexpr const char* kSection = "segment";  // keys live under segment.leaves
@@ -29,7 +30,8 @@ struct LeavesOptions {
   double depth_max_m = 2.5;        // depth mapped to grey 255 (farther = invalid)
   int spatial_radius = 12;         // mean shift s_p, pixels (paper: 12)
   int range_radius = 6;            // mean shift s_r, grey levels of the 8-bit depth (paper: 6)
-  int pyramid_levels = 1;          // cv::pyrMeanShiftFiltering maxLevel (0 = full resolution only)
+  MeanShiftImpl mean_shift_impl = MeanShiftImpl::kGrey;  // ours (one channel) or OpenCV's (the bench baseline)
+  int pyramid_levels = 1;          // cv::pyrMeanShiftFiltering maxLevel with impl opencv (0 = full resolution only)
   double mean_shift_scale = 1.0;   // mean shift grid relative to the image (1 = paper); < 1 is faster but loses leaves
   int segment_merge_levels = 1;    // neighbours whose filtered grey differs by <= this join a segment
   VegetationIndex index = VegetationIndex::kExG;
@@ -92,9 +94,6 @@ struct LeafResult {
 
 // The method on one frame. Throws InputError(frame.id...) for a frame it cannot use.
 LeafResult SegmentLeaves(const LeafFrame& frame, const LeavesOptions& options);
-
-// Baseline for the bench: OpenCV's pyrMeanShiftFiltering at full resolution (maxLevel 0).
-double MeanShiftBaselineMs(const LeafFrame& frame, const LeavesOptions& options);
 
 // Command lines (`segment leaves ...`, `segment leaves-evaluate ...`); argv[0] is the subcommand.
 int LeavesMain(int argc, char** argv);
