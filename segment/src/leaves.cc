@@ -8,6 +8,9 @@
 #include <cmath>
 #include <numeric>
 #include <opencv2/imgproc.hpp>
+#ifdef __SSE2__
+#include <emmintrin.h>
+#endif
 
 #include "phenopod/core/error.h"
 #include "phenopod/core/logging.h"
@@ -147,25 +150,46 @@ void Gvf(const cv::Mat& edge, double mu, int iterations, cv::Mat* u_out, cv::Mat
   cv::Mat u = fx.clone(), v = fy.clone(), un(u.size(), CV_32F), vn(v.size(), CV_32F);
   const int w = u.cols, h = u.rows;
   const float m = static_cast<float>(mu);
+  // Interior columns without clamping, so the compiler vectorises the row; borders apart.
+  auto update = [m](float uc, float lap, float f, float mg) { return uc + m * lap - (uc - f) * mg; };
   for (int it = 0; it < iterations; ++it) {
     for (int y = 0; y < h; ++y) {
-      const float* uc = u.ptr<float>(y);
-      const float* uu = u.ptr<float>(std::max(y - 1, 0));
-      const float* ud = u.ptr<float>(std::min(y + 1, h - 1));
-      const float* vc = v.ptr<float>(y);
-      const float* vu = v.ptr<float>(std::max(y - 1, 0));
-      const float* vd = v.ptr<float>(std::min(y + 1, h - 1));
-      const float* fxr = fx.ptr<float>(y);
-      const float* fyr = fy.ptr<float>(y);
-      const float* mr = mag.ptr<float>(y);
-      float* uo = un.ptr<float>(y);
-      float* vo = vn.ptr<float>(y);
-      for (int x = 0; x < w; ++x) {
+      const float* __restrict uc = u.ptr<float>(y);
+      const float* __restrict uu = u.ptr<float>(std::max(y - 1, 0));
+      const float* __restrict ud = u.ptr<float>(std::min(y + 1, h - 1));
+      const float* __restrict vc = v.ptr<float>(y);
+      const float* __restrict vu = v.ptr<float>(std::max(y - 1, 0));
+      const float* __restrict vd = v.ptr<float>(std::min(y + 1, h - 1));
+      const float* __restrict fxr = fx.ptr<float>(y);
+      const float* __restrict fyr = fy.ptr<float>(y);
+      const float* __restrict mr = mag.ptr<float>(y);
+      float* __restrict uo = un.ptr<float>(y);
+      float* __restrict vo = vn.ptr<float>(y);
+      int x = 1;
+#ifdef __SSE2__
+      // Four columns at a time, the same operations in the same order as the scalar line below
+      // (no FMA), so the result does not depend on the path; GCC at -O2 leaves this loop scalar.
+      const __m128 vm = _mm_set1_ps(m), four = _mm_set1_ps(4.0f);
+      auto update4 = [&](const float* c, const float* up, const float* down, const float* f, float* out) {
+        const __m128 cc = _mm_loadu_ps(c + x);
+        const __m128 lap = _mm_sub_ps(_mm_add_ps(_mm_add_ps(_mm_add_ps(_mm_loadu_ps(c + x - 1), _mm_loadu_ps(c + x + 1)), _mm_loadu_ps(up + x)),
+                                                 _mm_loadu_ps(down + x)),
+                                      _mm_mul_ps(four, cc));
+        _mm_storeu_ps(out + x, _mm_sub_ps(_mm_add_ps(cc, _mm_mul_ps(vm, lap)), _mm_mul_ps(_mm_sub_ps(cc, _mm_loadu_ps(f + x)), _mm_loadu_ps(mr + x))));
+      };
+      for (; x + 4 < w; x += 4) {
+        update4(uc, uu, ud, fxr, uo);
+        update4(vc, vu, vd, fyr, vo);
+      }
+#endif
+      for (; x + 1 < w; ++x) {
+        uo[x] = update(uc[x], uc[x - 1] + uc[x + 1] + uu[x] + ud[x] - 4 * uc[x], fxr[x], mr[x]);
+        vo[x] = update(vc[x], vc[x - 1] + vc[x + 1] + vu[x] + vd[x] - 4 * vc[x], fyr[x], mr[x]);
+      }
+      for (int x : {0, w - 1}) {
         const int xl = x > 0 ? x - 1 : 0, xr = x + 1 < w ? x + 1 : w - 1;
-        const float lu = uc[xl] + uc[xr] + uu[x] + ud[x] - 4 * uc[x];
-        const float lv = vc[xl] + vc[xr] + vu[x] + vd[x] - 4 * vc[x];
-        uo[x] = uc[x] + m * lu - (uc[x] - fxr[x]) * mr[x];
-        vo[x] = vc[x] + m * lv - (vc[x] - fyr[x]) * mr[x];
+        uo[x] = update(uc[x], uc[xl] + uc[xr] + uu[x] + ud[x] - 4 * uc[x], fxr[x], mr[x]);
+        vo[x] = update(vc[x], vc[xl] + vc[xr] + vu[x] + vd[x] - 4 * vc[x], fyr[x], mr[x]);
       }
     }
     std::swap(u, un);
@@ -359,10 +383,13 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     for (int k = 0; k < np; ++k) poly[k] = cv::Point(int(std::lround(p[k].x * 16)), int(std::lround(p[k].y * 16)));
     cv::Rect box = cv::boundingRect(poly);
     box = cv::Rect(box.x / 16 - 1, box.y / 16 - 1, box.width / 16 + 3, box.height / 16 + 3) & cv::Rect(0, 0, w, h);
-    cv::Mat mask(h, w, CV_8U, cv::Scalar(0));
+    // The mask lives in the contour's box only: a full-frame mask per seed cost more than the
+    // contour itself.
+    for (auto& q16 : poly) q16 -= box.tl() * 16;
+    cv::Mat mask(box.size(), CV_8U, cv::Scalar(0));
     cv::fillPoly(mask, std::vector<std::vector<cv::Point>>{poly}, cv::Scalar(255), cv::LINE_8, 4);
-    cv::bitwise_and(mask, res.vegetation, mask);
-    const int area = cv::countNonZero(mask(box));
+    cv::bitwise_and(mask, res.vegetation(box), mask);
+    const int area = cv::countNonZero(mask);
     if (area < o.min_leaf_px) return;
     masks.push_back(mask);
     mask_area.push_back(area);
@@ -373,7 +400,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   // divergence, e.g. a small or noisy one) gets a seed at its distance-transform maximum.
   if (o.reseed_uncovered) {
     cv::Mat uncovered = res.vegetation.clone();
-    for (const auto& m : masks) uncovered.setTo(0, m);
+    for (size_t k = 0; k < masks.size(); ++k) uncovered(boxes[k]).setTo(0, masks[k]);
     cv::Mat comp, stats, centroids, dist;
     const int ncomp = cv::connectedComponentsWithStats(uncovered, comp, stats, centroids, 8, CV_32S);
     cv::distanceTransform(uncovered, dist, cv::DIST_L2, 3);
@@ -399,7 +426,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
       const cv::Rect common = boxes[a] & boxes[b];
       if (common.area() == 0) continue;
       cv::Mat both;
-      cv::bitwise_and(masks[a](common), masks[b](common), both);
+      cv::bitwise_and(masks[a](common - boxes[a].tl()), masks[b](common - boxes[b].tl()), both);
       const int inter = cv::countNonZero(both);
       const double iou = double(inter) / (mask_area[a] + mask_area[b] - inter);
       if (iou >= o.merge_iou) {
@@ -416,7 +443,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   for (int k : order) {  // largest first, so smaller ones overwrite
     int root = k;
     while (parent[root] != root) root = parent[root];
-    owner(boxes[k]).setTo(root, masks[k](boxes[k]));
+    owner(boxes[k]).setTo(root, masks[k]);
   }
   res.times.snakes_ms = Ms(t);
 
@@ -460,6 +487,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
 
   res.leaves.resize(next_id);
   std::vector<std::vector<int>> members(next_id + 1);
+  std::vector<cv::Rect> leaf_box(next_id + 1);
   for (size_t i = 0; i < n; ++i)
     if (inst[i]) members[inst[i]].push_back(static_cast<int>(i));
   for (int id = 1; id <= next_id; ++id) {
@@ -478,6 +506,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     }
     L.u_px = su / mem.size();
     L.v_px = sv / mem.size();
+    leaf_box[id] = cv::Rect(c0, r0, c1 - c0 + 1, r1 - r0 + 1);
     if (L.points < 3) continue;
     mean /= L.points;
     Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
@@ -559,9 +588,10 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     }
   for (auto& L : res.leaves) {
     L.occluded = nearer[L.id] >= 4;
-    cv::Mat m = res.instances == L.id;
+    const cv::Rect roi = cv::Rect(leaf_box[L.id].x - 1, leaf_box[L.id].y - 1, leaf_box[L.id].width + 2, leaf_box[L.id].height + 2) & cv::Rect(0, 0, w, h);
+    cv::Mat m = res.instances(roi) == L.id;
     std::vector<std::vector<cv::Point>> contours;
-    cv::findContours(m, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
+    cv::findContours(m, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE, roi.tl());
     size_t best = 0;
     for (size_t k = 0; k < contours.size(); ++k)
       if (contours[k].size() > contours[best].size()) best = k;
