@@ -36,6 +36,8 @@ void LeavesOptions::Declare(OptionSet& s) {
   s.Add("leaves.vegetation.segment_threshold", &segment_threshold, "a segment is vegetation when its mean index is >= this", InRange(-2.0, 3.0));
   s.Add("leaves.vegetation.pixel_threshold", &pixel_threshold, "a vegetation segment's pixel is kept when its index is >= this", InRange(-2.0, 3.0));
   s.Add("leaves.vegetation.hole_growth_px", &hole_growth_px, "vegetation grows this far into green pixels without depth", InRange(0, 20));
+  s.Add("leaves.depthless.enabled", &depthless_leaves, "green regions without any depth (leaves seen edge-on) are leaves of their own (beyond the paper)");
+  s.Add("leaves.depthless.width_px", &depthless_width_px, "opening diameter that separates a depthless leaf from the thin rims leaves lose, px", InRange(1, 31));
   s.Add("leaves.vegetation.min_segment_px", &min_segment_px, "smaller mean-shift segments are background", AtLeast(1));
   s.Add("leaves.gvf.edge_saturation_m", &edge_saturation_m, "depth step per pixel that is a full edge in the GVF edge map, m", GreaterThan(0.0));
   s.Add("leaves.gvf.mu", &gvf_mu, "Xu & Prince GVF regularisation mu (stable for <= 0.25)", InRange(0.01, 0.25));
@@ -256,6 +258,37 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     if (sum[s] / count[s] >= o.segment_threshold && pixel_index[i] >= o.pixel_threshold) veg[i] = 255;
   }
   cv::morphologyEx(res.vegetation, res.vegetation, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_ELLIPSE, {3, 3}));
+  // Beyond the paper: a leaf seen edge-on (steeper than the Kinect's ~60 degree limit to the
+  // ray) returns no depth at all, so mean shift on depth never sees it, yet it is plainly green.
+  // Green pixels without depth, opened by a disc of depthless.width_px (which removes the thin
+  // rims every leaf loses at its silhouette), form components; each one of at least min_leaf_px
+  // that passes the segment colour test is a leaf of its own. They are kept out of the hole
+  // growth below, so the neighbouring leaves do not take them, and out of the snakes' vegetation.
+  cv::Mat depthless_comp;
+  int depthless_count = 0;
+  if (o.depthless_leaves) {
+    cv::Mat green_no_depth(h, w, CV_8U, cv::Scalar(0));
+    uint8_t* gd = green_no_depth.ptr<uint8_t>(0);
+    for (size_t i = 0; i < n; ++i) gd[i] = !(f.z[i] > 0) && pixel_index[i] >= o.pixel_threshold ? 255 : 0;
+    cv::morphologyEx(green_no_depth, green_no_depth, cv::MORPH_OPEN,
+                     cv::getStructuringElement(cv::MORPH_ELLIPSE, {o.depthless_width_px, o.depthless_width_px}));
+    cv::Mat stats, centroids;
+    const int ncomp = cv::connectedComponentsWithStats(green_no_depth, depthless_comp, stats, centroids, 8, CV_32S);
+    // The segments' vegetation test applies too: the ground beyond the Kinect's range has no
+    // depth either and a leaf-like tint, but its mean index stays below the segment threshold.
+    std::vector<double> index_sum(ncomp, 0.0);
+    int* dc = depthless_comp.ptr<int>(0);
+    for (size_t i = 0; i < n; ++i) index_sum[dc[i]] += pixel_index[i];
+    std::vector<int> renumber(ncomp, 0);
+    for (int k = 1; k < ncomp; ++k) {
+      const int area = stats.at<int>(k, cv::CC_STAT_AREA);
+      if (area >= o.min_leaf_px && index_sum[k] / area >= o.segment_threshold) renumber[k] = ++depthless_count;
+    }
+    for (size_t i = 0; i < n; ++i) dc[i] = renumber[dc[i]];
+  } else {
+    depthless_comp = cv::Mat(h, w, CV_32S, cv::Scalar(0));
+  }
+  const int* depthless = depthless_comp.ptr<int>(0);
   // Beyond the paper: the Kinect loses silhouette edges and steep parts of leaves, so pixels
   // without depth that have vegetation colour and touch the vegetation join it (geodesic growth,
   // a few steps); otherwise every leaf shrinks by its missing rim.
@@ -266,7 +299,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
       cv::dilate(res.vegetation, grown, k3);
       const uint8_t* gr = grown.ptr<uint8_t>(0);
       for (size_t i = 0; i < n; ++i)
-        if (gr[i] && !veg[i] && !(f.z[i] > 0) && pixel_index[i] >= o.pixel_threshold) veg[i] = 255;
+        if (gr[i] && !veg[i] && !(f.z[i] > 0) && !depthless[i] && pixel_index[i] >= o.pixel_threshold) veg[i] = 255;
     }
   }
   res.times.vegetation_ms = Ms(t);
@@ -444,6 +477,16 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     int root = k;
     while (parent[root] != root) root = parent[root];
     owner(boxes[k]).setTo(root, masks[k]);
+  }
+  // The depthless leaves, each its own instance, and part of the vegetation from here on.
+  if (depthless_count > 0) {
+    const int first = static_cast<int>(masks.size());
+    masks.resize(first + depthless_count);
+    parent.resize(first + depthless_count);
+    std::iota(parent.begin() + first, parent.end(), first);
+    int* own = owner.ptr<int>(0);
+    for (size_t i = 0; i < n; ++i)
+      if (depthless[i] && own[i] < 0) own[i] = first + depthless[i] - 1, veg[i] = 255;
   }
   res.times.snakes_ms = Ms(t);
 

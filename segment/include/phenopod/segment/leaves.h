@@ -38,6 +38,8 @@ struct LeavesOptions {
   double segment_threshold = 0.25; // segment is vegetation when its mean index >= this
   double pixel_threshold = 0.15;   // and a pixel in it when its own index >= this
   int hole_growth_px = 4;          // vegetation grows into green pixels without depth (beyond the paper)
+  bool depthless_leaves = true;    // green regions without depth (edge-on leaves) are leaves (beyond the paper)
+  int depthless_width_px = 5;      // opening diameter separating them from the rims leaves lose at their silhouette
   int min_segment_px = 40;         // smaller segments are dropped
   double edge_saturation_m = 0.006;  // depth step per pixel that counts as a full edge
   double gvf_mu = 0.2;             // Xu & Prince regularisation
