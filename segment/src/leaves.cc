@@ -37,6 +37,7 @@ void LeavesOptions::Declare(OptionSet& s) {
   s.Add("leaves.vegetation.pixel_threshold", &pixel_threshold, "a vegetation segment's pixel is kept when its index is >= this", InRange(-2.0, 3.0));
   s.Add("leaves.vegetation.hole_growth_px", &hole_growth_px, "vegetation grows this far into green pixels without depth", InRange(0, 20));
   s.Add("leaves.depthless.enabled", &depthless_leaves, "green regions without any depth (leaves seen edge-on) are leaves of their own (beyond the paper)");
+  s.Add("leaves.depthless.pixel_threshold", &depthless_threshold, "colour index a depthless pixel needs (stricter than vegetation.pixel_threshold: the ground beyond range has no depth either)", InRange(-2.0, 3.0));
   s.Add("leaves.depthless.width_px", &depthless_width_px, "opening diameter that separates a depthless leaf from the thin rims leaves lose, px", InRange(1, 31));
   s.Add("leaves.vegetation.min_segment_px", &min_segment_px, "smaller mean-shift segments are background", AtLeast(1));
   s.Add("leaves.gvf.edge_saturation_m", &edge_saturation_m, "depth step per pixel that is a full edge in the GVF edge map, m", GreaterThan(0.0));
@@ -51,6 +52,8 @@ void LeavesOptions::Declare(OptionSet& s) {
   s.Add("leaves.snake.balloon", &snake_balloon, "outward pressure, px per step (below the GVF at an edge)", InRange(0.0, 1.0));
   s.Add("leaves.snake.init_radius_px", &snake_init_radius_px, "radius of the initial circle, px", GreaterThan(0.0));
   s.Add("leaves.cod.reseed_uncovered", &reseed_uncovered, "seed vegetation regions no contour reached (beyond the paper)");
+  s.Add("leaves.cod.reseed_width_px", &reseed_width_px, "opening of the uncovered vegetation before reseeding, px (1 = none)", InRange(1, 31));
+  s.Add("leaves.cod.reseed_rounds", &reseed_rounds, "reseeding rounds at most", InRange(1, 10));
   s.Add("leaves.merge_iou", &merge_iou, "contours overlapping at this IoU are one leaf", InRange(0.05, 1.0));
   s.Add("leaves.min_leaf_px", &min_leaf_px, "smaller leaves are dropped, px", AtLeast(1));
   s.Add("leaves.area.smooth_sigma_px", &smooth_sigma_px, "depth smoothing inside a leaf before triangulation, px", InRange(0.0, 10.0));
@@ -269,7 +272,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   if (o.depthless_leaves) {
     cv::Mat green_no_depth(h, w, CV_8U, cv::Scalar(0));
     uint8_t* gd = green_no_depth.ptr<uint8_t>(0);
-    for (size_t i = 0; i < n; ++i) gd[i] = !(f.z[i] > 0) && pixel_index[i] >= o.pixel_threshold ? 255 : 0;
+    for (size_t i = 0; i < n; ++i) gd[i] = !(f.z[i] > 0) && pixel_index[i] >= o.depthless_threshold ? 255 : 0;
     cv::morphologyEx(green_no_depth, green_no_depth, cv::MORPH_OPEN,
                      cv::getStructuringElement(cv::MORPH_ELLIPSE, {o.depthless_width_px, o.depthless_width_px}));
     cv::Mat stats, centroids;
@@ -431,9 +434,14 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   for (const auto& seed : res.seeds) run_snake(seed);
   // Beyond the paper: a vegetation region that no contour reached (its leaf had no centre of
   // divergence, e.g. a small or noisy one) gets a seed at its distance-transform maximum.
-  if (o.reseed_uncovered) {
+  // The uncovered vegetation is opened first (reseed.width_px): the thin strips that contours
+  // leave along every leaf boundary would otherwise join the missed leaves into one web with a
+  // single seed. Rounds repeat while they add contours (reseed.rounds).
+  for (int round = 0; o.reseed_uncovered && round < o.reseed_rounds; ++round) {
     cv::Mat uncovered = res.vegetation.clone();
     for (size_t k = 0; k < masks.size(); ++k) uncovered(boxes[k]).setTo(0, masks[k]);
+    if (o.reseed_width_px > 1)
+      cv::morphologyEx(uncovered, uncovered, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_ELLIPSE, {o.reseed_width_px, o.reseed_width_px}));
     cv::Mat comp, stats, centroids, dist;
     const int ncomp = cv::connectedComponentsWithStats(uncovered, comp, stats, centroids, 8, CV_32S);
     cv::distanceTransform(uncovered, dist, cv::DIST_L2, 3);
@@ -444,11 +452,13 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
         const int k = comp.at<int>(y, x);
         if (k > 0 && dist.at<float>(y, x) > best[k]) best[k] = dist.at<float>(y, x), where[k] = cv::Point2f(x + 0.5f, y + 0.5f);
       }
+    const size_t before = masks.size();
     for (int k = 1; k < ncomp; ++k)
       if (stats.at<int>(k, cv::CC_STAT_AREA) >= o.min_leaf_px && best[k] >= 2.0f) {
         res.seeds.push_back(where[k]);
         run_snake(where[k]);
       }
+    if (masks.size() == before) break;
   }
   // Merge contours that found the same leaf; then every pixel goes to the smallest contour that
   // holds it (a contour that leaked over an edge is the larger one).

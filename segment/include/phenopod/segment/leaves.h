@@ -39,6 +39,7 @@ struct LeavesOptions {
   double pixel_threshold = 0.15;   // and a pixel in it when its own index >= this
   int hole_growth_px = 4;          // vegetation grows into green pixels without depth (beyond the paper)
   bool depthless_leaves = true;    // green regions without depth (edge-on leaves) are leaves (beyond the paper)
+  double depthless_threshold = 0.25;  // colour index a depthless pixel needs
   int depthless_width_px = 5;      // opening diameter separating them from the rims leaves lose at their silhouette
   int min_segment_px = 40;         // smaller segments are dropped
   double edge_saturation_m = 0.006;  // depth step per pixel that counts as a full edge
@@ -47,6 +48,8 @@ struct LeavesOptions {
   double gvf_scale = 0.5;          // GVF grid relative to the image (speed)
   double cod_min_distance_px = 9;  // centres of divergence closer than this are thinned
   bool reseed_uncovered = true;    // beyond the paper: seed vegetation no contour reached
+  int reseed_width_px = 5;         // uncovered vegetation is opened by this disc before reseeding
+  int reseed_rounds = 2;
   int snake_points = 32;
   int snake_iterations = 70;
   double snake_alpha = 0.15;       // elasticity
