@@ -38,6 +38,7 @@ void LeavesOptions::Declare(OptionSet& s) {
   s.Add("leaves.vegetation.hole_growth_px", &hole_growth_px, "vegetation grows this far into green pixels without depth", InRange(0, 20));
   s.Add("leaves.depthless.enabled", &depthless_leaves, "green regions without any depth (leaves seen edge-on) are leaves of their own (beyond the paper)");
   s.Add("leaves.depthless.pixel_threshold", &depthless_threshold, "colour index a depthless pixel needs (stricter than vegetation.pixel_threshold: the ground beyond range has no depth either)", InRange(-2.0, 3.0));
+  s.Add("leaves.depthless.green_blobs", &green_blobs, "green blobs with depth that failed the segment test join the vegetation");
   s.Add("leaves.depthless.width_px", &depthless_width_px, "opening diameter that separates a depthless leaf from the thin rims leaves lose, px", InRange(1, 31));
   s.Add("leaves.vegetation.min_segment_px", &min_segment_px, "smaller mean-shift segments are background", AtLeast(1));
   s.Add("leaves.gvf.edge_saturation_m", &edge_saturation_m, "depth step per pixel that is a full edge in the GVF edge map, m", GreaterThan(0.0));
@@ -272,7 +273,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   if (o.depthless_leaves) {
     cv::Mat green_no_depth(h, w, CV_8U, cv::Scalar(0));
     uint8_t* gd = green_no_depth.ptr<uint8_t>(0);
-    for (size_t i = 0; i < n; ++i) gd[i] = !(f.z[i] > 0) && pixel_index[i] >= o.depthless_threshold ? 255 : 0;
+    for (size_t i = 0; i < n; ++i) gd[i] = !veg[i] && (o.green_blobs || !(f.z[i] > 0)) && pixel_index[i] >= o.depthless_threshold ? 255 : 0;
     cv::morphologyEx(green_no_depth, green_no_depth, cv::MORPH_OPEN,
                      cv::getStructuringElement(cv::MORPH_ELLIPSE, {o.depthless_width_px, o.depthless_width_px}));
     cv::Mat stats, centroids;
@@ -280,14 +281,20 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     // The segments' vegetation test applies too: the ground beyond the Kinect's range has no
     // depth either and a leaf-like tint, but its mean index stays below the segment threshold.
     std::vector<double> index_sum(ncomp, 0.0);
+    std::vector<int> with_depth(ncomp, 0);
     int* dc = depthless_comp.ptr<int>(0);
-    for (size_t i = 0; i < n; ++i) index_sum[dc[i]] += pixel_index[i];
+    for (size_t i = 0; i < n; ++i) index_sum[dc[i]] += pixel_index[i], with_depth[dc[i]] += f.z[i] > 0;
     std::vector<int> renumber(ncomp, 0);
     for (int k = 1; k < ncomp; ++k) {
       const int area = stats.at<int>(k, cv::CC_STAT_AREA);
-      if (area >= o.min_leaf_px && index_sum[k] / area >= o.segment_threshold) renumber[k] = ++depthless_count;
+      if (area < o.min_leaf_px || index_sum[k] / area < o.segment_threshold) continue;
+      // A green blob with depth (a leaf whose mean-shift segment also held ground at its depth,
+      // so the segment failed the colour test) joins the vegetation.
+      renumber[k] = with_depth[k] > area / 4 ? -1 : ++depthless_count;
     }
-    for (size_t i = 0; i < n; ++i) dc[i] = renumber[dc[i]];
+    for (size_t i = 0; i < n; ++i)
+      if (renumber[dc[i]] < 0) veg[i] = 255;
+    for (size_t i = 0; i < n; ++i) dc[i] = std::max(renumber[dc[i]], 0);
   } else {
     depthless_comp = cv::Mat(h, w, CV_32S, cv::Scalar(0));
   }

@@ -39,6 +39,7 @@ struct LeavesOptions {
   double pixel_threshold = 0.15;   // and a pixel in it when its own index >= this
   int hole_growth_px = 4;          // vegetation grows into green pixels without depth (beyond the paper)
   bool depthless_leaves = true;    // green regions without depth (edge-on leaves) are leaves (beyond the paper)
+  bool green_blobs = true;         // the same test finds green blobs with depth that failed the segment test
   double depthless_threshold = 0.25;  // colour index a depthless pixel needs
   int depthless_width_px = 5;      // opening diameter separating them from the rims leaves lose at their silhouette
   int min_segment_px = 40;         // smaller segments are dropped
