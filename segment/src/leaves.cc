@@ -55,9 +55,12 @@ void LeavesOptions::Declare(OptionSet& s) {
   s.Add("leaves.cod.reseed_uncovered", &reseed_uncovered, "seed vegetation regions no contour reached (beyond the paper)");
   s.Add("leaves.cod.reseed_width_px", &reseed_width_px, "opening of the uncovered vegetation before reseeding, px (1 = none)", InRange(1, 31));
   s.Add("leaves.cod.reseed_rounds", &reseed_rounds, "reseeding rounds at most", InRange(1, 10));
+  s.Add("leaves.snake.fill_px", &fill_px, "rings of unclaimed vegetation that go to the adjacent leaf (0 = none)", InRange(0, 50));
+  s.Add("leaves.snake.fill_depth_m", &fill_depth_m, "largest depth step across which unclaimed vegetation joins a leaf, m", GreaterThan(0.0));
   s.Add("leaves.merge_iou", &merge_iou, "contours overlapping at this IoU are one leaf", InRange(0.05, 1.0));
   s.Add("leaves.min_leaf_px", &min_leaf_px, "smaller leaves are dropped, px", AtLeast(1));
   s.Add("leaves.area.smooth_sigma_px", &smooth_sigma_px, "depth smoothing inside a leaf before triangulation, px", InRange(0.0, 10.0));
+  s.Add("leaves.area.max_stretch", &area_max_stretch, "a pixel's surface patch is at most this times its fronto-parallel footprint", AtLeast(1.0));
   s.Add("leaves.camera_pitch_deg", &camera_pitch_deg, "camera pitch below horizontal (no roll), for angles to vertical", InRange(-90.0, 90.0));
 }
 
@@ -495,6 +498,32 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     while (parent[root] != root) root = parent[root];
     owner(boxes[k]).setTo(root, masks[k]);
   }
+  // Beyond the paper: contours stop a little short of their leaf's boundary and lose its rim, so
+  // vegetation no contour holds goes to the adjacent leaf, a pixel ring at a time
+  // (snake.fill_px rings), where the depth is continuous (within snake.fill_depth_m) or unknown.
+  {
+    int* own = owner.ptr<int>(0);
+    const float step = static_cast<float>(o.fill_depth_m);
+    std::vector<int> next;
+    for (int ring = 0; ring < o.fill_px; ++ring) {
+      next.assign(own, own + n);
+      bool changed = false;
+      for (int r = 1; r + 1 < h; ++r)
+        for (int c = 1; c + 1 < w; ++c) {
+          const size_t i = static_cast<size_t>(r) * w + c;
+          if (own[i] >= 0 || !veg[i] || depthless[i]) continue;
+          for (size_t j : {i - 1, i + 1, i - w, i + w}) {
+            if (own[j] < 0) continue;
+            if (f.z[i] > 0 && f.z[j] > 0 && std::abs(f.z[i] - f.z[j]) > step) continue;
+            next[i] = own[j];
+            changed = true;
+            break;
+          }
+        }
+      std::copy(next.begin(), next.end(), own);
+      if (!changed) break;
+    }
+  }
   // The depthless leaves, each its own instance, and part of the vegetation from here on.
   if (depthless_count > 0) {
     const int first = static_cast<int>(masks.size());
@@ -630,7 +659,13 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
       for (int c = 0; c < pad.width; ++c) {
         if (!in.at<uint8_t>(r, c)) continue;
         const Eigen::Vector3d a = corner(r, c), b = corner(r, c + 1), cc = corner(r + 1, c + 1), d = corner(r + 1, c);
-        area += 0.5 * ((b - a).cross(cc - a).norm() + (cc - a).cross(d - a).norm());
+        const double quad = 0.5 * ((b - a).cross(cc - a).norm() + (cc - a).cross(d - a).norm());
+        // A mask that strays over a depth step (onto the leaf behind, or the ground) would add
+        // one long sliver per pixel: a pixel's patch is capped at area.max_stretch times its
+        // fronto-parallel footprint. 2 is a surface at 60 degrees to the ray, the steepest the
+        // Kinect returns depth from at all.
+        const double z = zs.at<float>(r, c);
+        area += std::min(quad, o.area_max_stretch * (z / fx) * (z / fy));
       }
     L.area_cm2 = area * 1e4;
   }

@@ -57,9 +57,12 @@ struct LeavesOptions {
   double snake_init_radius_px = 2.5;
   double snake_gvf_gain = 4.0;     // GVF magnitude 1/gain moves a point one pixel per step
   double snake_balloon = 0.35;     // outward pressure, px per step
+  int fill_px = 4;                 // unclaimed vegetation goes to the adjacent leaf, this many pixel rings
+  double fill_depth_m = 0.01;      // across depth steps no larger than this
   double merge_iou = 0.5;          // contours of one leaf converging on each other are merged
   int min_leaf_px = 60;            // smaller leaves are dropped (the paper ignored small leaves)
   double smooth_sigma_px = 2.0;    // depth smoothing inside a leaf before triangulation
+  double area_max_stretch = 2.0;   // a pixel's patch at most this times its fronto-parallel footprint (the Kinect: no return beyond 60 deg)
   double camera_pitch_deg = 30;    // camera looks this far down with no roll (angles to vertical)
 
   void Declare(OptionSet& s);
