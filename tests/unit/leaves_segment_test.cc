@@ -53,6 +53,40 @@ TEST(LeavesMeasure, FrontoParallelSquareAreaAndAngle) {
   EXPECT_NEAR(r.leaves[0].u_px, c0 + px / 2.0, 2.0);
 }
 
+// A leaf seen edge-on has no depth at all: a green patch without depth beside a leaf with depth
+// is a leaf of its own (no area: no points), while a faintly green patch without depth (the
+// ground beyond the sensor's range) is not.
+TEST(LeavesMeasure, DepthlessGreenPatchIsALeafFaintOneIsNot) {
+  LeafFrame f = Blank(2.0f);
+  const float z = 1.0f;
+  for (int r = 200; r < 260; ++r)
+    for (int c = 300; c < 360; ++c) {
+      const size_t i = r * 640 + c;
+      f.z[i] = z, f.x[i] = float((c + 0.5 - kCx) / kF * z), f.y[i] = float((r + 0.5 - kCy) / kF * z);
+      f.red[i] = 40, f.green[i] = 120, f.blue[i] = 30;
+    }
+  auto paint_depthless = [&](int r0, int c0, uint8_t red, uint8_t green, uint8_t blue) {
+    for (int r = r0; r < r0 + 40; ++r)
+      for (int c = c0; c < c0 + 12; ++c) {
+        const size_t i = r * 640 + c;
+        f.z[i] = f.x[i] = f.y[i] = std::nanf("");
+        f.red[i] = red, f.green[i] = green, f.blue[i] = blue;
+      }
+  };
+  paint_depthless(210, 370, 40, 120, 30);  // edge-on leaf, 10 px right of the other: ExG 0.89
+  paint_depthless(100, 100, 95, 115, 85);  // moss-tinted ground without depth: ExG 0.17
+  const LeafResult r = SegmentLeaves(f, LeavesOptions{});
+  ASSERT_EQ(r.leaves.size(), 2u);
+  int depthless = 0;
+  for (const auto& L : r.leaves)
+    if (L.points == 0) {
+      ++depthless;
+      EXPECT_NEAR(L.u_px, 376.0, 1.0);
+      EXPECT_NEAR(L.pixels, 40 * 12, 40 * 12 * 0.1);  // the opening rounds its corners
+    }
+  EXPECT_EQ(depthless, 1);
+}
+
 TEST(LeavesMeasure, AllInvalidDepthIsAnInputError) {
   LeafFrame f = Blank(std::nanf(""));
   EXPECT_THROW(SegmentLeaves(f, LeavesOptions{}), InputError);
