@@ -1,5 +1,6 @@
-// The leaf method itself (leaves.h). OpenCV provides the mean shift filter
-// (cv::pyrMeanShiftFiltering, what the paper used), morphology, polygon filling and drawing. It
+// The leaf method itself (leaves.h). The mean shift filter is our one-channel version of
+// cv::pyrMeanShiftFiltering (what the paper used; leaves_mean_shift.h says why), OpenCV's own
+// stays selectable. OpenCV provides morphology, polygon filling and drawing. It
 // has no gradient vector flow, no centre of divergence and no GVF snake (its old cvSnakeImage
 // was a greedy snake on image energy and is gone from OpenCV 4), so those are written here.
 #include <Eigen/Eigenvalues>
