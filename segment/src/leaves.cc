@@ -1,5 +1,6 @@
-// The leaf method itself (leaves.h). OpenCV provides the mean shift filter
-// (cv::pyrMeanShiftFiltering, what the paper used), morphology, polygon filling and drawing. It
+// The leaf method itself (leaves.h). The mean shift filter is our one-channel version of
+// cv::pyrMeanShiftFiltering (what the paper used; leaves_mean_shift.h says why), OpenCV's own
+// stays selectable. OpenCV provides morphology, polygon filling and drawing. It
 // has no gradient vector flow, no centre of divergence and no GVF snake (its old cvSnakeImage
 // was a greedy snake on image energy and is gone from OpenCV 4), so those are written here.
 #include <Eigen/Eigenvalues>
@@ -8,10 +9,14 @@
 #include <cmath>
 #include <numeric>
 #include <opencv2/imgproc.hpp>
+#ifdef __SSE2__
+#include <emmintrin.h>
+#endif
 
 #include "phenopod/core/error.h"
 #include "phenopod/core/logging.h"
 #include "phenopod/segment/leaves.h"
+#include "phenopod/segment/leaves_mean_shift.h"
 
 namespace phenopod {
 
@@ -21,7 +26,9 @@ void LeavesOptions::Declare(OptionSet& s) {
   s.AddOrdered("leaves.depth_min_m", &depth_min_m, "leaves.depth_max_m", &depth_max_m, true);
   s.Add("leaves.mean_shift.spatial_radius", &spatial_radius, "mean shift spatial radius s_p, px (paper: 12)", InRange(1, 64));
   s.Add("leaves.mean_shift.range_radius", &range_radius, "mean shift range radius s_r, 8-bit grey levels (paper: 6)", InRange(1, 128));
-  s.Add("leaves.mean_shift.pyramid_levels", &pyramid_levels, "pyrMeanShiftFiltering maxLevel (0 = full resolution)", InRange(0, 4));
+  s.AddChoice("leaves.mean_shift.impl", &mean_shift_impl, {{"grey", MeanShiftImpl::kGrey}, {"opencv", MeanShiftImpl::kOpenCv}},
+              "mean shift filter: grey (ours, one channel, full resolution) or opencv (pyrMeanShiftFiltering)");
+  s.Add("leaves.mean_shift.pyramid_levels", &pyramid_levels, "pyrMeanShiftFiltering maxLevel with impl opencv (0 = full resolution; grey is always full resolution)", InRange(0, 4));
   s.Add("leaves.mean_shift.scale", &mean_shift_scale, "grid of the mean shift filter relative to the image (1 = the paper's full resolution)", InRange(0.2, 1.0));
   s.Add("leaves.mean_shift.merge_levels", &segment_merge_levels, "filtered grey difference that still joins a segment", InRange(0, 32));
   s.AddChoice("leaves.vegetation.index", &index,
@@ -30,6 +37,10 @@ void LeavesOptions::Declare(OptionSet& s) {
   s.Add("leaves.vegetation.segment_threshold", &segment_threshold, "a segment is vegetation when its mean index is >= this", InRange(-2.0, 3.0));
   s.Add("leaves.vegetation.pixel_threshold", &pixel_threshold, "a vegetation segment's pixel is kept when its index is >= this", InRange(-2.0, 3.0));
   s.Add("leaves.vegetation.hole_growth_px", &hole_growth_px, "vegetation grows this far into green pixels without depth", InRange(0, 20));
+  s.Add("leaves.depthless.enabled", &depthless_leaves, "green regions without any depth (leaves seen edge-on) are leaves of their own (beyond the paper)");
+  s.Add("leaves.depthless.pixel_threshold", &depthless_threshold, "colour index a depthless pixel needs (stricter than vegetation.pixel_threshold: the ground beyond range has no depth either)", InRange(-2.0, 3.0));
+  s.Add("leaves.depthless.green_blobs", &green_blobs, "green blobs with depth that failed the segment test join the vegetation");
+  s.Add("leaves.depthless.width_px", &depthless_width_px, "opening diameter that separates a depthless leaf from the thin rims leaves lose, px", InRange(1, 31));
   s.Add("leaves.vegetation.min_segment_px", &min_segment_px, "smaller mean-shift segments are background", AtLeast(1));
   s.Add("leaves.gvf.edge_saturation_m", &edge_saturation_m, "depth step per pixel that is a full edge in the GVF edge map, m", GreaterThan(0.0));
   s.Add("leaves.gvf.mu", &gvf_mu, "Xu & Prince GVF regularisation mu (stable for <= 0.25)", InRange(0.01, 0.25));
@@ -43,9 +54,14 @@ void LeavesOptions::Declare(OptionSet& s) {
   s.Add("leaves.snake.balloon", &snake_balloon, "outward pressure, px per step (below the GVF at an edge)", InRange(0.0, 1.0));
   s.Add("leaves.snake.init_radius_px", &snake_init_radius_px, "radius of the initial circle, px", GreaterThan(0.0));
   s.Add("leaves.cod.reseed_uncovered", &reseed_uncovered, "seed vegetation regions no contour reached (beyond the paper)");
+  s.Add("leaves.cod.reseed_width_px", &reseed_width_px, "opening of the uncovered vegetation before reseeding, px (1 = none)", InRange(1, 31));
+  s.Add("leaves.cod.reseed_rounds", &reseed_rounds, "reseeding rounds at most", InRange(1, 10));
+  s.Add("leaves.snake.fill_px", &fill_px, "rings of unclaimed vegetation that go to the adjacent leaf (0 = none)", InRange(0, 50));
+  s.Add("leaves.snake.fill_depth_m", &fill_depth_m, "largest depth step across which unclaimed vegetation joins a leaf, m", GreaterThan(0.0));
   s.Add("leaves.merge_iou", &merge_iou, "contours overlapping at this IoU are one leaf", InRange(0.05, 1.0));
   s.Add("leaves.min_leaf_px", &min_leaf_px, "smaller leaves are dropped, px", AtLeast(1));
   s.Add("leaves.area.smooth_sigma_px", &smooth_sigma_px, "depth smoothing inside a leaf before triangulation, px", InRange(0.0, 10.0));
+  s.Add("leaves.area.max_stretch", &area_max_stretch, "a pixel's surface patch is at most this times its fronto-parallel footprint", AtLeast(1.0));
   s.Add("leaves.camera_pitch_deg", &camera_pitch_deg, "camera pitch below horizontal (no roll), for angles to vertical", InRange(-90.0, 90.0));
 }
 
@@ -65,21 +81,30 @@ float Index(VegetationIndex index, float r, float g, float b) {
   return 0;
 }
 
-// Depth mapped to 8 bits as the paper's OpenCV pipeline did (0 = no reading), replicated into 3
-// channels because pyrMeanShiftFiltering takes CV_8UC3 only.
+// Depth mapped to 8 bits as the paper's OpenCV pipeline did (0 = no reading).
 cv::Mat GreyDepth(const LeafFrame& f, const LeavesOptions& o) {
-  cv::Mat grey(f.height, f.width, CV_8UC3);
+  cv::Mat grey(f.height, f.width, CV_8UC1);
   const double scale = 254.0 / (o.depth_max_m - o.depth_min_m);
   for (int r = 0; r < f.height; ++r) {
-    cv::Vec3b* row = grey.ptr<cv::Vec3b>(r);
+    uint8_t* row = grey.ptr<uint8_t>(r);
     for (int c = 0; c < f.width; ++c) {
       const float z = f.z[static_cast<size_t>(r) * f.width + c];
       uint8_t v = 0;
       if (z == z && z >= o.depth_min_m && z <= o.depth_max_m) v = static_cast<uint8_t>(1 + std::lround((z - o.depth_min_m) * scale));
-      row[c] = cv::Vec3b(v, v, v);
+      row[c] = v;
     }
   }
   return grey;
+}
+
+// cv::pyrMeanShiftFiltering takes CV_8UC3 only: the grey replicated, and the result back to one
+// channel.
+cv::Mat OpenCvMeanShift(const cv::Mat& grey, double sp, double sr, int levels) {
+  cv::Mat bgr, filtered, out;
+  cv::cvtColor(grey, bgr, cv::COLOR_GRAY2BGR);
+  cv::pyrMeanShiftFiltering(bgr, filtered, sp, sr, levels);
+  cv::extractChannel(filtered, out, 0);
+  return out;
 }
 
 // OpenCV compares colours by Euclidean distance over 3 channels; for a grey replicated 3 times
@@ -95,9 +120,9 @@ int LabelSegments(const cv::Mat& filtered, int tolerance, cv::Mat* labels) {
   int next = 0;
   const int w = filtered.cols, h = filtered.rows;
   int* lab = labels->ptr<int>(0);
-  const cv::Vec3b* g = filtered.ptr<cv::Vec3b>(0);
+  const uint8_t* g = filtered.ptr<uint8_t>(0);
   for (int start = 0; start < w * h; ++start) {
-    if (lab[start] || g[start][0] == 0) continue;
+    if (lab[start] || g[start] == 0) continue;
     lab[start] = ++next;
     queue.clear();
     queue.push_back(start);
@@ -105,8 +130,8 @@ int LabelSegments(const cv::Mat& filtered, int tolerance, cv::Mat* labels) {
       const int p = queue[q], px = p % w, py = p / w;
       const int nb[4] = {px > 0 ? p - 1 : -1, px + 1 < w ? p + 1 : -1, py > 0 ? p - w : -1, py + 1 < h ? p + w : -1};
       for (int n : nb) {
-        if (n < 0 || lab[n] || g[n][0] == 0) continue;
-        if (std::abs(int(g[n][0]) - int(g[p][0])) > tolerance) continue;
+        if (n < 0 || lab[n] || g[n] == 0) continue;
+        if (std::abs(int(g[n]) - int(g[p])) > tolerance) continue;
         lab[n] = next;
         queue.push_back(n);
       }
@@ -135,25 +160,46 @@ void Gvf(const cv::Mat& edge, double mu, int iterations, cv::Mat* u_out, cv::Mat
   cv::Mat u = fx.clone(), v = fy.clone(), un(u.size(), CV_32F), vn(v.size(), CV_32F);
   const int w = u.cols, h = u.rows;
   const float m = static_cast<float>(mu);
+  // Interior columns without clamping, so the compiler vectorises the row; borders apart.
+  auto update = [m](float uc, float lap, float f, float mg) { return uc + m * lap - (uc - f) * mg; };
   for (int it = 0; it < iterations; ++it) {
     for (int y = 0; y < h; ++y) {
-      const float* uc = u.ptr<float>(y);
-      const float* uu = u.ptr<float>(std::max(y - 1, 0));
-      const float* ud = u.ptr<float>(std::min(y + 1, h - 1));
-      const float* vc = v.ptr<float>(y);
-      const float* vu = v.ptr<float>(std::max(y - 1, 0));
-      const float* vd = v.ptr<float>(std::min(y + 1, h - 1));
-      const float* fxr = fx.ptr<float>(y);
-      const float* fyr = fy.ptr<float>(y);
-      const float* mr = mag.ptr<float>(y);
-      float* uo = un.ptr<float>(y);
-      float* vo = vn.ptr<float>(y);
-      for (int x = 0; x < w; ++x) {
+      const float* __restrict uc = u.ptr<float>(y);
+      const float* __restrict uu = u.ptr<float>(std::max(y - 1, 0));
+      const float* __restrict ud = u.ptr<float>(std::min(y + 1, h - 1));
+      const float* __restrict vc = v.ptr<float>(y);
+      const float* __restrict vu = v.ptr<float>(std::max(y - 1, 0));
+      const float* __restrict vd = v.ptr<float>(std::min(y + 1, h - 1));
+      const float* __restrict fxr = fx.ptr<float>(y);
+      const float* __restrict fyr = fy.ptr<float>(y);
+      const float* __restrict mr = mag.ptr<float>(y);
+      float* __restrict uo = un.ptr<float>(y);
+      float* __restrict vo = vn.ptr<float>(y);
+      int x = 1;
+#ifdef __SSE2__
+      // Four columns at a time, the same operations in the same order as the scalar line below
+      // (no FMA), so the result does not depend on the path; GCC at -O2 leaves this loop scalar.
+      const __m128 vm = _mm_set1_ps(m), four = _mm_set1_ps(4.0f);
+      auto update4 = [&](const float* c, const float* up, const float* down, const float* f, float* out) {
+        const __m128 cc = _mm_loadu_ps(c + x);
+        const __m128 lap = _mm_sub_ps(_mm_add_ps(_mm_add_ps(_mm_add_ps(_mm_loadu_ps(c + x - 1), _mm_loadu_ps(c + x + 1)), _mm_loadu_ps(up + x)),
+                                                 _mm_loadu_ps(down + x)),
+                                      _mm_mul_ps(four, cc));
+        _mm_storeu_ps(out + x, _mm_sub_ps(_mm_add_ps(cc, _mm_mul_ps(vm, lap)), _mm_mul_ps(_mm_sub_ps(cc, _mm_loadu_ps(f + x)), _mm_loadu_ps(mr + x))));
+      };
+      for (; x + 4 < w; x += 4) {
+        update4(uc, uu, ud, fxr, uo);
+        update4(vc, vu, vd, fyr, vo);
+      }
+#endif
+      for (; x + 1 < w; ++x) {
+        uo[x] = update(uc[x], uc[x - 1] + uc[x + 1] + uu[x] + ud[x] - 4 * uc[x], fxr[x], mr[x]);
+        vo[x] = update(vc[x], vc[x - 1] + vc[x + 1] + vu[x] + vd[x] - 4 * vc[x], fyr[x], mr[x]);
+      }
+      for (int x : {0, w - 1}) {
         const int xl = x > 0 ? x - 1 : 0, xr = x + 1 < w ? x + 1 : w - 1;
-        const float lu = uc[xl] + uc[xr] + uu[x] + ud[x] - 4 * uc[x];
-        const float lv = vc[xl] + vc[xr] + vu[x] + vd[x] - 4 * vc[x];
-        uo[x] = uc[x] + m * lu - (uc[x] - fxr[x]) * mr[x];
-        vo[x] = vc[x] + m * lv - (vc[x] - fyr[x]) * mr[x];
+        uo[x] = update(uc[x], uc[xl] + uc[xr] + uu[x] + ud[x] - 4 * uc[x], fxr[x], mr[x]);
+        vo[x] = update(vc[x], vc[xl] + vc[xr] + vu[x] + vd[x] - 4 * vc[x], fyr[x], mr[x]);
       }
     }
     std::swap(u, un);
@@ -166,14 +212,6 @@ void Gvf(const cv::Mat& edge, double mu, int iterations, cv::Mat* u_out, cv::Mat
 int Sign(float x) { return (x > 0) - (x < 0); }
 
 }  // namespace
-
-double MeanShiftBaselineMs(const LeafFrame& frame, const LeavesOptions& o) {
-  const cv::Mat grey = GreyDepth(frame, o);
-  cv::Mat filtered;
-  const auto t = Clock::now();
-  cv::pyrMeanShiftFiltering(grey, filtered, o.spatial_radius, OpenCvRange(o), 0);
-  return Ms(t);
-}
 
 LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   const int w = f.width, h = f.height;
@@ -188,21 +226,24 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   // 1. Mean shift on the 8-bit depth, segments, vegetation test per segment.
   auto t = Clock::now();
   const cv::Mat grey = GreyDepth(f, o);
+  // Ours by default: the one-channel filter, identical to OpenCV's at maxLevel 0 and about 20
+  // times faster (leaves_mean_shift.h); OpenCV's own stays selectable for the bench baseline.
+  auto filter = [&](const cv::Mat& g, double sp) {
+    if (o.mean_shift_impl == MeanShiftImpl::kGrey) return MeanShiftGrey(g, std::max(1, int(std::lround(sp))), o.range_radius, true);
+    return OpenCvMeanShift(g, std::max(1.0, sp), OpenCvRange(o), o.pyramid_levels);
+  };
   cv::Mat filtered;
   if (o.mean_shift_scale < 1.0) {
     // Speed: the filter on a reduced grid with s_p scaled alike, its modes carried back to
-    // full resolution (nearest). The paper ran it at full resolution (2289.7 ms a frame);
-    // scripts/bench-leaves measures both, and the rates are compared in docs/leaves.md.
-    cv::Mat small_grey, small_filtered;
+    // full resolution (nearest). The paper ran it at full resolution; scripts/bench-leaves
+    // measures both.
+    cv::Mat small_grey;
     cv::resize(grey, small_grey, {}, o.mean_shift_scale, o.mean_shift_scale, cv::INTER_NEAREST);
-    cv::pyrMeanShiftFiltering(small_grey, small_filtered, std::max(1.0, o.spatial_radius * o.mean_shift_scale), OpenCvRange(o),
-                              o.pyramid_levels);
-    cv::resize(small_filtered, filtered, grey.size(), 0, 0, cv::INTER_NEAREST);
+    cv::resize(filter(small_grey, o.spatial_radius * o.mean_shift_scale), filtered, grey.size(), 0, 0, cv::INTER_NEAREST);
   } else {
-    cv::pyrMeanShiftFiltering(grey, filtered, o.spatial_radius, OpenCvRange(o), o.pyramid_levels);
+    filtered = filter(grey, o.spatial_radius);
   }
-  for (size_t i = 0; i < n; ++i)  // pixels without depth stay background
-    if (grey.ptr<cv::Vec3b>(0)[i][0] == 0) filtered.ptr<cv::Vec3b>(0)[i] = cv::Vec3b(0, 0, 0);
+  filtered.setTo(0, grey == 0);  // pixels without depth stay background
   cv::Mat seg;
   const int segments = LabelSegments(filtered, o.segment_merge_levels, &seg);
   res.times.mean_shift_ms = Ms(t);
@@ -225,6 +266,43 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     if (sum[s] / count[s] >= o.segment_threshold && pixel_index[i] >= o.pixel_threshold) veg[i] = 255;
   }
   cv::morphologyEx(res.vegetation, res.vegetation, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_ELLIPSE, {3, 3}));
+  // Beyond the paper: a leaf seen edge-on (steeper than the Kinect's ~60 degree limit to the
+  // ray) returns no depth at all, so mean shift on depth never sees it, yet it is plainly green.
+  // Green pixels without depth, opened by a disc of depthless.width_px (which removes the thin
+  // rims every leaf loses at its silhouette), form components; each one of at least min_leaf_px
+  // that passes the segment colour test is a leaf of its own. They are kept out of the hole
+  // growth below, so the neighbouring leaves do not take them, and out of the snakes' vegetation.
+  cv::Mat depthless_comp;
+  int depthless_count = 0;
+  if (o.depthless_leaves) {
+    cv::Mat green_no_depth(h, w, CV_8U, cv::Scalar(0));
+    uint8_t* gd = green_no_depth.ptr<uint8_t>(0);
+    for (size_t i = 0; i < n; ++i) gd[i] = !veg[i] && (o.green_blobs || !(f.z[i] > 0)) && pixel_index[i] >= o.depthless_threshold ? 255 : 0;
+    cv::morphologyEx(green_no_depth, green_no_depth, cv::MORPH_OPEN,
+                     cv::getStructuringElement(cv::MORPH_ELLIPSE, {o.depthless_width_px, o.depthless_width_px}));
+    cv::Mat stats, centroids;
+    const int ncomp = cv::connectedComponentsWithStats(green_no_depth, depthless_comp, stats, centroids, 8, CV_32S);
+    // The segments' vegetation test applies too: the ground beyond the Kinect's range has no
+    // depth either and a leaf-like tint, but its mean index stays below the segment threshold.
+    std::vector<double> index_sum(ncomp, 0.0);
+    std::vector<int> with_depth(ncomp, 0);
+    int* dc = depthless_comp.ptr<int>(0);
+    for (size_t i = 0; i < n; ++i) index_sum[dc[i]] += pixel_index[i], with_depth[dc[i]] += f.z[i] > 0;
+    std::vector<int> renumber(ncomp, 0);
+    for (int k = 1; k < ncomp; ++k) {
+      const int area = stats.at<int>(k, cv::CC_STAT_AREA);
+      if (area < o.min_leaf_px || index_sum[k] / area < o.segment_threshold) continue;
+      // A green blob with depth (a leaf whose mean-shift segment also held ground at its depth,
+      // so the segment failed the colour test) joins the vegetation.
+      renumber[k] = with_depth[k] > area / 4 ? -1 : ++depthless_count;
+    }
+    for (size_t i = 0; i < n; ++i)
+      if (renumber[dc[i]] < 0) veg[i] = 255;
+    for (size_t i = 0; i < n; ++i) dc[i] = std::max(renumber[dc[i]], 0);
+  } else {
+    depthless_comp = cv::Mat(h, w, CV_32S, cv::Scalar(0));
+  }
+  const int* depthless = depthless_comp.ptr<int>(0);
   // Beyond the paper: the Kinect loses silhouette edges and steep parts of leaves, so pixels
   // without depth that have vegetation colour and touch the vegetation join it (geodesic growth,
   // a few steps); otherwise every leaf shrinks by its missing rim.
@@ -235,7 +313,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
       cv::dilate(res.vegetation, grown, k3);
       const uint8_t* gr = grown.ptr<uint8_t>(0);
       for (size_t i = 0; i < n; ++i)
-        if (gr[i] && !veg[i] && !(f.z[i] > 0) && pixel_index[i] >= o.pixel_threshold) veg[i] = 255;
+        if (gr[i] && !veg[i] && !(f.z[i] > 0) && !depthless[i] && pixel_index[i] >= o.pixel_threshold) veg[i] = 255;
     }
   }
   res.times.vegetation_ms = Ms(t);
@@ -352,10 +430,13 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     for (int k = 0; k < np; ++k) poly[k] = cv::Point(int(std::lround(p[k].x * 16)), int(std::lround(p[k].y * 16)));
     cv::Rect box = cv::boundingRect(poly);
     box = cv::Rect(box.x / 16 - 1, box.y / 16 - 1, box.width / 16 + 3, box.height / 16 + 3) & cv::Rect(0, 0, w, h);
-    cv::Mat mask(h, w, CV_8U, cv::Scalar(0));
+    // The mask lives in the contour's box only: a full-frame mask per seed cost more than the
+    // contour itself.
+    for (auto& q16 : poly) q16 -= box.tl() * 16;
+    cv::Mat mask(box.size(), CV_8U, cv::Scalar(0));
     cv::fillPoly(mask, std::vector<std::vector<cv::Point>>{poly}, cv::Scalar(255), cv::LINE_8, 4);
-    cv::bitwise_and(mask, res.vegetation, mask);
-    const int area = cv::countNonZero(mask(box));
+    cv::bitwise_and(mask, res.vegetation(box), mask);
+    const int area = cv::countNonZero(mask);
     if (area < o.min_leaf_px) return;
     masks.push_back(mask);
     mask_area.push_back(area);
@@ -364,9 +445,14 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   for (const auto& seed : res.seeds) run_snake(seed);
   // Beyond the paper: a vegetation region that no contour reached (its leaf had no centre of
   // divergence, e.g. a small or noisy one) gets a seed at its distance-transform maximum.
-  if (o.reseed_uncovered) {
+  // The uncovered vegetation is opened first (reseed.width_px): the thin strips that contours
+  // leave along every leaf boundary would otherwise join the missed leaves into one web with a
+  // single seed. Rounds repeat while they add contours (reseed.rounds).
+  for (int round = 0; o.reseed_uncovered && round < o.reseed_rounds; ++round) {
     cv::Mat uncovered = res.vegetation.clone();
-    for (const auto& m : masks) uncovered.setTo(0, m);
+    for (size_t k = 0; k < masks.size(); ++k) uncovered(boxes[k]).setTo(0, masks[k]);
+    if (o.reseed_width_px > 1)
+      cv::morphologyEx(uncovered, uncovered, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_ELLIPSE, {o.reseed_width_px, o.reseed_width_px}));
     cv::Mat comp, stats, centroids, dist;
     const int ncomp = cv::connectedComponentsWithStats(uncovered, comp, stats, centroids, 8, CV_32S);
     cv::distanceTransform(uncovered, dist, cv::DIST_L2, 3);
@@ -377,11 +463,13 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
         const int k = comp.at<int>(y, x);
         if (k > 0 && dist.at<float>(y, x) > best[k]) best[k] = dist.at<float>(y, x), where[k] = cv::Point2f(x + 0.5f, y + 0.5f);
       }
+    const size_t before = masks.size();
     for (int k = 1; k < ncomp; ++k)
       if (stats.at<int>(k, cv::CC_STAT_AREA) >= o.min_leaf_px && best[k] >= 2.0f) {
         res.seeds.push_back(where[k]);
         run_snake(where[k]);
       }
+    if (masks.size() == before) break;
   }
   // Merge contours that found the same leaf; then every pixel goes to the smallest contour that
   // holds it (a contour that leaked over an edge is the larger one).
@@ -392,7 +480,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
       const cv::Rect common = boxes[a] & boxes[b];
       if (common.area() == 0) continue;
       cv::Mat both;
-      cv::bitwise_and(masks[a](common), masks[b](common), both);
+      cv::bitwise_and(masks[a](common - boxes[a].tl()), masks[b](common - boxes[b].tl()), both);
       const int inter = cv::countNonZero(both);
       const double iou = double(inter) / (mask_area[a] + mask_area[b] - inter);
       if (iou >= o.merge_iou) {
@@ -409,7 +497,43 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   for (int k : order) {  // largest first, so smaller ones overwrite
     int root = k;
     while (parent[root] != root) root = parent[root];
-    owner(boxes[k]).setTo(root, masks[k](boxes[k]));
+    owner(boxes[k]).setTo(root, masks[k]);
+  }
+  // Beyond the paper: contours stop a little short of their leaf's boundary and lose its rim, so
+  // vegetation no contour holds goes to the adjacent leaf, a pixel ring at a time
+  // (snake.fill_px rings), where the depth is continuous (within snake.fill_depth_m) or unknown.
+  {
+    int* own = owner.ptr<int>(0);
+    const float step = static_cast<float>(o.fill_depth_m);
+    std::vector<int> next;
+    for (int ring = 0; ring < o.fill_px; ++ring) {
+      next.assign(own, own + n);
+      bool changed = false;
+      for (int r = 1; r + 1 < h; ++r)
+        for (int c = 1; c + 1 < w; ++c) {
+          const size_t i = static_cast<size_t>(r) * w + c;
+          if (own[i] >= 0 || !veg[i] || depthless[i]) continue;
+          for (size_t j : {i - 1, i + 1, i - w, i + w}) {
+            if (own[j] < 0) continue;
+            if (f.z[i] > 0 && f.z[j] > 0 && std::abs(f.z[i] - f.z[j]) > step) continue;
+            next[i] = own[j];
+            changed = true;
+            break;
+          }
+        }
+      std::copy(next.begin(), next.end(), own);
+      if (!changed) break;
+    }
+  }
+  // The depthless leaves, each its own instance, and part of the vegetation from here on.
+  if (depthless_count > 0) {
+    const int first = static_cast<int>(masks.size());
+    masks.resize(first + depthless_count);
+    parent.resize(first + depthless_count);
+    std::iota(parent.begin() + first, parent.end(), first);
+    int* own = owner.ptr<int>(0);
+    for (size_t i = 0; i < n; ++i)
+      if (depthless[i] && own[i] < 0) own[i] = first + depthless[i] - 1, veg[i] = 255;
   }
   res.times.snakes_ms = Ms(t);
 
@@ -453,6 +577,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
 
   res.leaves.resize(next_id);
   std::vector<std::vector<int>> members(next_id + 1);
+  std::vector<cv::Rect> leaf_box(next_id + 1);
   for (size_t i = 0; i < n; ++i)
     if (inst[i]) members[inst[i]].push_back(static_cast<int>(i));
   for (int id = 1; id <= next_id; ++id) {
@@ -471,6 +596,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     }
     L.u_px = su / mem.size();
     L.v_px = sv / mem.size();
+    leaf_box[id] = cv::Rect(c0, r0, c1 - c0 + 1, r1 - r0 + 1);
     if (L.points < 3) continue;
     mean /= L.points;
     Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
@@ -534,7 +660,13 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
       for (int c = 0; c < pad.width; ++c) {
         if (!in.at<uint8_t>(r, c)) continue;
         const Eigen::Vector3d a = corner(r, c), b = corner(r, c + 1), cc = corner(r + 1, c + 1), d = corner(r + 1, c);
-        area += 0.5 * ((b - a).cross(cc - a).norm() + (cc - a).cross(d - a).norm());
+        const double quad = 0.5 * ((b - a).cross(cc - a).norm() + (cc - a).cross(d - a).norm());
+        // A mask that strays over a depth step (onto the leaf behind, or the ground) would add
+        // one long sliver per pixel: a pixel's patch is capped at area.max_stretch times its
+        // fronto-parallel footprint. 2 is a surface at 60 degrees to the ray, the steepest the
+        // Kinect returns depth from at all.
+        const double z = zs.at<float>(r, c);
+        area += std::min(quad, o.area_max_stretch * (z / fx) * (z / fy));
       }
     L.area_cm2 = area * 1e4;
   }
@@ -552,9 +684,10 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     }
   for (auto& L : res.leaves) {
     L.occluded = nearer[L.id] >= 4;
-    cv::Mat m = res.instances == L.id;
+    const cv::Rect roi = cv::Rect(leaf_box[L.id].x - 1, leaf_box[L.id].y - 1, leaf_box[L.id].width + 2, leaf_box[L.id].height + 2) & cv::Rect(0, 0, w, h);
+    cv::Mat m = res.instances(roi) == L.id;
     std::vector<std::vector<cv::Point>> contours;
-    cv::findContours(m, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
+    cv::findContours(m, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE, roi.tl());
     size_t best = 0;
     for (size_t k = 0; k < contours.size(); ++k)
       if (contours[k].size() > contours[best].size()) best = k;

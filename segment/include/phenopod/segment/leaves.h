@@ -21,6 +21,7 @@
 namespace phenopod {
 
 enum class VegetationIndex { kExG, kExGR, kNGRDI };
+enum class MeanShiftImpl { kGrey, kOpenCv };
 
 struct LeavesOptions {
   static constexpr const char* kSection = "segment";  // keys live under segment.leaves
@@ -29,13 +30,18 @@ struct LeavesOptions {
   double depth_max_m = 2.5;        // depth mapped to grey 255 (farther = invalid)
   int spatial_radius = 12;         // mean shift s_p, pixels (paper: 12)
   int range_radius = 6;            // mean shift s_r, grey levels of the 8-bit depth (paper: 6)
-  int pyramid_levels = 1;          // cv::pyrMeanShiftFiltering maxLevel (0 = full resolution only)
+  MeanShiftImpl mean_shift_impl = MeanShiftImpl::kGrey;  // ours (one channel) or OpenCV's (the bench baseline)
+  int pyramid_levels = 1;          // cv::pyrMeanShiftFiltering maxLevel with impl opencv (0 = full resolution only)
   double mean_shift_scale = 1.0;   // mean shift grid relative to the image (1 = paper); < 1 is faster but loses leaves
   int segment_merge_levels = 1;    // neighbours whose filtered grey differs by <= this join a segment
   VegetationIndex index = VegetationIndex::kExG;
   double segment_threshold = 0.25; // segment is vegetation when its mean index >= this
   double pixel_threshold = 0.15;   // and a pixel in it when its own index >= this
   int hole_growth_px = 4;          // vegetation grows into green pixels without depth (beyond the paper)
+  bool depthless_leaves = true;    // green regions without depth (edge-on leaves) are leaves (beyond the paper)
+  bool green_blobs = true;         // the same test finds green blobs with depth that failed the segment test
+  double depthless_threshold = 0.25;  // colour index a depthless pixel needs
+  int depthless_width_px = 5;      // opening diameter separating them from the rims leaves lose at their silhouette
   int min_segment_px = 40;         // smaller segments are dropped
   double edge_saturation_m = 0.006;  // depth step per pixel that counts as a full edge
   double gvf_mu = 0.2;             // Xu & Prince regularisation
@@ -43,15 +49,20 @@ struct LeavesOptions {
   double gvf_scale = 0.5;          // GVF grid relative to the image (speed)
   double cod_min_distance_px = 9;  // centres of divergence closer than this are thinned
   bool reseed_uncovered = true;    // beyond the paper: seed vegetation no contour reached
+  int reseed_width_px = 5;         // uncovered vegetation is opened by this disc before reseeding
+  int reseed_rounds = 2;
   int snake_points = 32;
   int snake_iterations = 70;
   double snake_alpha = 0.15;       // elasticity
   double snake_init_radius_px = 2.5;
   double snake_gvf_gain = 4.0;     // GVF magnitude 1/gain moves a point one pixel per step
   double snake_balloon = 0.35;     // outward pressure, px per step
+  int fill_px = 4;                 // unclaimed vegetation goes to the adjacent leaf, this many pixel rings
+  double fill_depth_m = 0.01;      // across depth steps no larger than this
   double merge_iou = 0.5;          // contours of one leaf converging on each other are merged
   int min_leaf_px = 60;            // smaller leaves are dropped (the paper ignored small leaves)
   double smooth_sigma_px = 2.0;    // depth smoothing inside a leaf before triangulation
+  double area_max_stretch = 2.0;   // a pixel's patch at most this times its fronto-parallel footprint (the Kinect: no return beyond 60 deg)
   double camera_pitch_deg = 30;    // camera looks this far down with no roll (angles to vertical)
 
   void Declare(OptionSet& s);
@@ -92,9 +103,6 @@ struct LeafResult {
 
 // The method on one frame. Throws InputError(frame.id...) for a frame it cannot use.
 LeafResult SegmentLeaves(const LeafFrame& frame, const LeavesOptions& options);
-
-// Baseline for the bench: OpenCV's pyrMeanShiftFiltering at full resolution (maxLevel 0).
-double MeanShiftBaselineMs(const LeafFrame& frame, const LeavesOptions& options);
 
 // Command lines (`segment leaves ...`, `segment leaves-evaluate ...`); argv[0] is the subcommand.
 int LeavesMain(int argc, char** argv);
