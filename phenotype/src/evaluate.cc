@@ -161,6 +161,8 @@ Json EvaluatePhenotype(const fs::path& work, const fs::path& gt_folder, double g
                         "internode_length_mean_m", "node_count", "leaf_count"})
     plant_error(k);
   const int gt_leaves = gt.value("leaf_count", static_cast<int>(gp.size()));
+  // null when phenotype measured no leaf count (status no_stem).
+  const Json pred_leaves = pred.contains("leaf_count") && pred["leaf_count"].is_number() ? pred["leaf_count"] : Json(nullptr);
   return {{"format", "phenopod.phenotype_evaluation"},
           {"version", 1},
           {"work", work.string()},
@@ -173,7 +175,7 @@ Json EvaluatePhenotype(const fs::path& work, const fs::path& gt_folder, double g
             {"within_2cm", within_2cm},
             {"detection_rate", gp.empty() ? 0.0 : static_cast<double>(within_2cm) / static_cast<double>(gp.size())},
             {"false_nodes", false_nodes}}},
-          {"leaf_count", {{"gt", gt_leaves}, {"predicted", pred.value("leaf_count", 0)}, {"exact", gt_leaves == pred.value("leaf_count", 0)}}},
+          {"leaf_count", {{"gt", gt_leaves}, {"predicted", pred_leaves}, {"exact", pred_leaves.is_number() && gt_leaves == pred_leaves.get<int>()}}},
           {"traits", trait_json},
           {"plant", plant},
           {"status", pred.value("status", "")},

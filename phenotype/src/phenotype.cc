@@ -59,10 +59,12 @@ void RunPhenotype(const PhenotypeRequest& request) {
   for (auto l : pts.label) stem_points += l == LabelValue(Label::kStem) ? 1 : 0;
   spdlog::info("{}: {} points, {} stem and {} leaf", labels_path.string(), cloud.size(), stem_points,
                pts.position.size() - stem_points);
-  // Checked before the stage touches WORK/phenotype, so a plant without a stem leaves nothing.
-  if (static_cast<int>(stem_points) < request.options.stem_min_points)
-    throw InputError(labels_path, std::to_string(stem_points) + " stem-labelled point(s) (label 1); fitting the stem needs at least " +
-                                      std::to_string(request.options.stem_min_points) + " (phenotype.stem.min_points)");
+  // Checked before the stage touches WORK/phenotype, so a cloud without a plant leaves nothing.
+  // Too few stem points is not bad input: the stem may be hidden (a partial pod view); the stage
+  // completes with status "no_stem" and nothing measured (MeasurePlant).
+  if (pts.position.empty())
+    throw InputError(labels_path, "no stem- or leaf-labelled point (labels 1, 2) among " + std::to_string(cloud.size()) +
+                                      " points: no plant to measure");
 
   const ScanIdentity id = FindScanIdentity(request.work);
   StageSpec spec;

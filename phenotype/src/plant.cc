@@ -86,7 +86,17 @@ PlantResult MeasurePlant(const PlantPoints& pts, const PhenotypeOptions& options
   o.leaf_max_edge_m = std::max(o.leaf_max_edge_m, 4.0 * r.spacing_m);
   o.node_gap_m = std::max(o.node_gap_m, 2.0 * r.spacing_m);
   lap("spacing");
-  r.stem = FitStem(pts, o, source);
+  try {
+    r.stem = FitStem(pts, o, source);
+  } catch (const StemNotMeasured& e) {
+    // Nothing hangs off a stem that is not there: no nodes, phytomers or plant traits (all "not
+    // measured"), every point phytomer 0.
+    r.status = "no_stem";
+    r.warnings.push_back(std::string("stem not measured: ") + e.what());
+    r.point_phytomer.assign(pts.position.size(), 0);
+    lap("stem");
+    return r;
+  }
   lap("stem");
   for (const auto& w : r.stem.warnings) r.warnings.push_back(w);
   r.nodes = FindNodes(r.stem, pts, o);
@@ -255,9 +265,9 @@ Json PlantResult::ToJson() const {
           {"stem_diameter_mean_m", Opt(stem_diameter_mean_m)},
           {"stem_diameter_base_m", Opt(stem_diameter_base_m)},
           {"internode_length_mean_m", Opt(internode_length_mean_m)},
-          {"node_count", node_count},
-          {"leaf_count", leaf_count},
-          {"leaf_area_total_m2", leaf_area_total_m2},
+          {"node_count", status == "no_stem" ? Json(nullptr) : Json(node_count)},
+          {"leaf_count", status == "no_stem" ? Json(nullptr) : Json(leaf_count)},
+          {"leaf_area_total_m2", status == "no_stem" ? Json(nullptr) : Json(leaf_area_total_m2)},
           {"unreached_leaf_points", regions.unreached},
           {"unreached_leaf_area_m2", unreached_leaf_area_m2},
           {"whorl_points", whorl},

@@ -266,7 +266,7 @@ StemModel FitStem(const PlantPoints& pts, const PhenotypeOptions& o, const std::
   for (size_t i = 0; i < pts.position.size(); ++i)
     if (pts.label[i] == LabelValue(Label::kStem)) stem.push_back(i);
   if (static_cast<int>(stem.size()) < o.stem_min_points)
-    throw InputError(source, std::to_string(stem.size()) + " stem-labelled point(s) (label 1); fitting the stem needs at least " +
+    throw StemNotMeasured(source, std::to_string(stem.size()) + " stem-labelled point(s) (label 1); fitting the stem needs at least " +
                                  std::to_string(o.stem_min_points) + " (phenotype.stem.min_points)");
   std::sort(stem.begin(), stem.end(), [&](size_t a, size_t b) { return pts.position[a].z() < pts.position[b].z(); });
   const double zmin = pts.position[stem.front()].z(), zmax = pts.position[stem.back()].z();
@@ -299,7 +299,7 @@ StemModel FitStem(const PlantPoints& pts, const PhenotypeOptions& o, const std::
   for (const auto& f : fits)
     if (f) segs.push_back(*f);
   if (segs.empty())
-    throw InputError(source, "no stem cylinder fits the " + std::to_string(stem.size()) +
+    throw StemNotMeasured(source, "no stem cylinder fits the " + std::to_string(stem.size()) +
                                  " stem-labelled points (radius limits [" + std::to_string(o.stem_radius_min_m) + ", " +
                                  std::to_string(o.stem_radius_max_m) + "] m, axis within " +
                                  std::to_string(o.stem_axis_prior_deg) + " deg of +z)");

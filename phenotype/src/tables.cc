@@ -86,9 +86,13 @@ std::string PlantCsv(const ScanIdentity& id, const PlantResult& r, size_t points
   std::string warnings;
   for (const auto& w : r.warnings) warnings += (warnings.empty() ? "" : "; ") + w;
   std::string out = Join(kPlantColumns);
+  // Without a stem no count or area was measured: empty fields, not 0 (FORMATS.md).
+  const bool measured = r.status != "no_stem";
   out += Join({id.scan_id, id.plot, id.plant, id.date, id.crop, id.environment, Num(r.plant_height_m, 100, 2),
-               Num(r.stem_diameter_mean_m, 1000, 2), Num(r.stem_diameter_base_m, 1000, 2), std::to_string(r.node_count),
-               std::to_string(r.leaf_count), Num(r.leaf_area_total_m2, 1e4, 1), Num(r.internode_length_mean_m, 100, 2),
+               Num(r.stem_diameter_mean_m, 1000, 2), Num(r.stem_diameter_base_m, 1000, 2),
+               measured ? std::to_string(r.node_count) : std::string(),
+               measured ? std::to_string(r.leaf_count) : std::string(),
+               measured ? Num(r.leaf_area_total_m2, 1e4, 1) : std::string(), Num(r.internode_length_mean_m, 100, 2),
                std::to_string(points), r.status, warnings});
   return out;
 }

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # phenotype --in WORK end to end on ground-truth labels of a simulated greenhouse plant
 # (`phenotype labels-from-gt` makes WORK/segment): every artefact, FORMATS.md's CSV columns,
-# a skip on rerun, `phenotype evaluate` against the truth, and the bad inputs (no stem points,
-# a truncated labels.ply) exiting 3 with no marker. Usage: phenotype_end_to_end.sh BIN_DIR SRC_DIR
+# a skip on rerun, `phenotype evaluate` against the truth, a plant whose stem is not in the
+# labels (status no_stem, nothing measured) and a truncated labels.ply exiting 3 with no marker. Usage: phenotype_end_to_end.sh BIN_DIR SRC_DIR
 set -u
 BIN=${1:?usage: phenotype_end_to_end.sh BIN_DIR SRC_DIR}
 SRC=${2:?usage: phenotype_end_to_end.sh BIN_DIR SRC_DIR}
@@ -86,7 +86,9 @@ assert abs(e["plant"]["plant_height_m"]["error"]) <= 0.01, e["plant"]["plant_hei
 EOF
 then pass "evaluate: nodes, leaf count, stem, angle, height and median blade within targets"; else fail "evaluate: nodes, leaf count, stem, angle, height and median blade within targets" "$(head -c 1500 "$TMP/eval.json")"; fi
 
-# No stem points: every stem label turned to leaf. Exit 3, one line naming labels.ply, no marker.
+# No stem points: every stem label turned to leaf (a stem hidden from the cameras). Not bad
+# input: the stage completes with status no_stem, the reason in the warnings, no phytomer and
+# every trait empty (not measured, never 0); `phenotype evaluate` still reports.
 NOSTEM="$TMP/nostem"
 "$BIN/phenotype" labels-from-gt --gt "$SCAN/gt" --out "$NOSTEM" >/dev/null 2>&1
 $PY - "$NOSTEM/segment/labels.ply" <<'EOF'
@@ -106,11 +108,28 @@ open(path, "wb").write(data[:end] + v.tobytes() + data[end + n * dt.itemsize:])
 EOF
 "$BIN/phenotype" --in "$NOSTEM" --log-level warn >"$TMP/out" 2>"$TMP/err"
 rc=$?
-if [ $rc -eq 3 ] && [ "$(wc -l <"$TMP/err")" -eq 1 ] && grep -q "labels.ply" "$TMP/err" && grep -q "0 stem-labelled" "$TMP/err" \
-   && [ ! -e "$NOSTEM/phenotype/phenotype.json" ]; then
-  pass "no stem points: exit 3, names labels.ply, no marker"
+if [ $rc -eq 0 ] && grep -q "0 stem-labelled" "$TMP/err" \
+   && "$BIN/phenotype" evaluate --in "$NOSTEM" --gt "$SCAN/gt" >"$TMP/nostem-eval.json" 2>>"$TMP/err" \
+   && $PY - "$NOSTEM/phenotype" "$TMP/nostem-eval.json" <<'EOF'
+import csv, json, sys
+d = sys.argv[1]
+marker = json.load(open(d + "/phenotype.json"))
+assert marker["figures"]["status"] == "no_stem", marker["figures"]
+doc = json.load(open(d + "/phytomers.json"))
+assert doc["status"] == "no_stem" and doc["phytomers"] == [] and doc["node_count"] is None, doc["status"]
+assert any("0 stem-labelled" in w and "labels.ply" in w for w in doc["warnings"]), doc["warnings"]
+row = list(csv.DictReader(open(d + "/plant.csv")))
+assert len(row) == 1 and row[0]["status"] == "no_stem", row
+for k in ("plant_height_cm", "stem_diameter_mean_mm", "node_count", "leaf_count", "leaf_area_total_cm2"):
+    assert row[0][k] == "", (k, row[0][k])
+assert len(list(csv.DictReader(open(d + "/phytomers.csv")))) == 0
+e = json.load(open(sys.argv[2]))
+assert e["status"] == "no_stem" and e["nodes"]["predicted"] == 0 and e["leaf_count"]["predicted"] is None, e["nodes"]
+EOF
+then
+  pass "no stem points: completes with status no_stem, nothing measured, evaluate reports"
 else
-  fail "no stem points: exit 3, names labels.ply, no marker" "exit $rc" "$(cat "$TMP/err")"
+  fail "no stem points: completes with status no_stem, nothing measured, evaluate reports" "exit $rc" "$(cat "$TMP/err")"
 fi
 
 # A truncated labels.ply: exit 3, no marker.

@@ -91,6 +91,22 @@ TEST(PhenotypeStem, NoStemPointsIsBadInputNamingTheFile) {
   }
 }
 
+TEST(PhenotypeStem, PlantWithoutStemPointsHasStatusNoStemAndNothingMeasured) {
+  // A pod view whose stem is hidden behind a leaf: the plant is reported, not refused.
+  PlantPoints p;
+  test::Sample(test::FlatLeaf(Eigen::Vector3d(0, 0, 0.1), 45, 0, 0.2, 0.04), kSpacing, 0, LabelValue(Label::kLeaf), 1, &p);
+  EstimateNormalsAndCurvature(p, 15, false);
+  const PlantResult r = MeasurePlant(p, PhenotypeOptions{}, "WORK/segment/labels.ply");
+  EXPECT_EQ(r.status, "no_stem");
+  ASSERT_EQ(r.warnings.size(), 1u);
+  EXPECT_NE(r.warnings[0].find("0 stem-labelled"), std::string::npos) << r.warnings[0];
+  EXPECT_TRUE(r.phytomers.empty());
+  EXPECT_FALSE(r.plant_height_m || r.stem_diameter_mean_m || r.internode_length_mean_m);
+  EXPECT_EQ(r.point_phytomer.size(), p.position.size());
+  const Json j = r.ToJson();
+  EXPECT_TRUE(j["node_count"].is_null() && j["leaf_count"].is_null() && j["leaf_area_total_m2"].is_null());
+}
+
 TEST(PhenotypeStem, RadiusLimitsExcludeAStemTooThick) {
   // A 5 cm radius "stem" with the default 3 cm upper limit: no piece fits, and the message says
   // which limits.

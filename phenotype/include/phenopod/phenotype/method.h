@@ -9,6 +9,7 @@
 
 #include <Eigen/Core>
 
+#include "phenopod/core/error.h"
 #include "phenopod/core/json_io.h"
 #include "phenopod/phenotype/phenotype.h"
 
@@ -65,8 +66,17 @@ struct StemModel {
   std::optional<std::pair<double, double>> Project(const Eigen::Vector3d& p, double margin) const;
 };
 
+// The stem cannot be measured on this cloud: too few stem-labelled points, or no cylinder piece
+// fits them. An InputError (naming the labels file) for FitStem's callers; MeasurePlant turns it
+// into status "no_stem", since a partial view whose stem is hidden (a pod scan of the plant's
+// base behind a leaf) is a legitimate observation of a plant, not a malformed file.
+class StemNotMeasured : public InputError {
+ public:
+  using InputError::InputError;
+};
+
 // Piecewise RANSAC (PCL SACSegmentationFromNormals, SACMODEL_CYLINDER) plus Ceres refinement.
-// Throws InputError naming `source` when there are too few stem points or no piece fits.
+// Throws StemNotMeasured naming `source` when there are too few stem points or no piece fits.
 StemModel FitStem(const PlantPoints& points, const PhenotypeOptions& options, const std::string& source);
 
 // Ceres fit of a circle's centre offset and radius in the slab |height - z| <= half around
@@ -144,7 +154,8 @@ struct PlantResult {
   Json ToJson() const;
 };
 
-// The whole method on a plant's points.
+// The whole method on a plant's points. When the stem cannot be measured (StemNotMeasured), the
+// result has status "no_stem", the reason as its warning, and no trait measured.
 PlantResult MeasurePlant(const PlantPoints& points, const PhenotypeOptions& options, const std::string& source);
 
 }  // namespace phenopod
