@@ -117,6 +117,7 @@ fs::path ExecutableDir() {
 std::string SegmentOptions::Layout() const {
   std::string s = fpfh_radius_m > 0 ? "fpfh33[r=" + std::to_string(fpfh_radius_m) + "]"
                                     : "fpfh33[k=" + std::to_string(k_fpfh) + "]";
+  if (voxel_m > 0) s = "voxel[" + std::to_string(voxel_m) + "]+" + s;
   if (curvature) s += "+curvature[k=" + std::to_string(k_normals) + "]";
   if (normal_z) s += "+normal_z[k=" + std::to_string(k_normals) + "]";
   if (global == GlobalFeatureMode::kWhole) s += "+mode_distance[whole]";
@@ -278,16 +279,53 @@ PreparedCloud PrepareCloud(PlyCloud cloud, size_t non_finite_dropped, const Segm
     out.plant_points[i] = out.points[out.plant[i]];
     orient[i] = input_normals[out.plant[i]];
   }
-  const Neighbourhoods nb_h = FindNeighbours(out.plant_points, o.k_fpfh, o.fpfh_radius_m);
+  // The points the local features are computed on: every plant point, or one centroid per voxel
+  // (cell_of maps a plant point to its row).
+  Points3f fpoints, forient;
+  std::vector<uint32_t> cell_of(m);
+  if (o.voxel_m > 0) {
+    std::unordered_map<int64_t, uint32_t> cells;
+    cells.reserve(m);
+    std::vector<Eigen::Vector3d> sum, nsum;
+    std::vector<int> count;
+    for (size_t i = 0; i < m; ++i) {
+      const Eigen::Vector3f& q = out.plant_points[i];
+      const int64_t x = static_cast<int64_t>(std::floor(q.x() / o.voxel_m)) + (1 << 20);
+      const int64_t y = static_cast<int64_t>(std::floor(q.y() / o.voxel_m)) + (1 << 20);
+      const int64_t z = static_cast<int64_t>(std::floor(q.z() / o.voxel_m)) + (1 << 20);
+      auto [it, fresh] = cells.emplace((x << 42) | (y << 21) | z, static_cast<uint32_t>(sum.size()));
+      if (fresh) {
+        sum.emplace_back(Eigen::Vector3d::Zero());
+        nsum.emplace_back(Eigen::Vector3d::Zero());
+        count.push_back(0);
+      }
+      cell_of[i] = it->second;
+      sum[it->second] += q.cast<double>();
+      nsum[it->second] += orient[i].cast<double>();
+      ++count[it->second];
+    }
+    fpoints.resize(sum.size());
+    forient.resize(sum.size());
+    for (size_t c = 0; c < sum.size(); ++c) {
+      fpoints[c] = (sum[c] / static_cast<double>(count[c])).cast<float>();
+      forient[c] = nsum[c].norm() > 1e-9 ? Eigen::Vector3f(nsum[c].normalized().cast<float>()) : Eigen::Vector3f::UnitZ();
+    }
+  } else {
+    fpoints = out.plant_points;
+    forient = orient;
+    std::iota(cell_of.begin(), cell_of.end(), 0u);
+  }
+  const Neighbourhoods nb_h = FindNeighbours(fpoints, o.k_fpfh, o.fpfh_radius_m);
   const Neighbourhoods nb_n =
-      o.fpfh_radius_m > 0 ? FindNeighbours(out.plant_points, o.k_normals) : FirstNeighbours(nb_h, o.k_normals);
+      o.fpfh_radius_m > 0 ? FindNeighbours(fpoints, o.k_normals) : FirstNeighbours(nb_h, o.k_normals);
   const double t_search = Seconds(t1);
   const auto t2 = Clock::now();
-  SurfaceFeatures sf = PcaNormals(out.plant_points, nb_n, &orient, mode0.mode.cast<float>());
-  out.plant_normals = sf.normals;
+  SurfaceFeatures sf = PcaNormals(fpoints, nb_n, &forient, mode0.mode.cast<float>());
+  out.plant_normals.resize(m);
+  for (size_t i = 0; i < m; ++i) out.plant_normals[i] = sf.normals[cell_of[i]];
   const double t_normals = Seconds(t2);
   const auto t3 = Clock::now();
-  const std::vector<float> fpfh = ComputeFpfh(out.plant_points, sf.normals, nb_h);
+  const std::vector<float> fpfh = ComputeFpfh(fpoints, sf.normals, nb_h);
   const double t_fpfh = Seconds(t3);
   const auto t4 = Clock::now();
   out.global = ModeDistance(out.plant_points, o.global, o.slice_height_m, o.slice_min_points);
@@ -296,9 +334,10 @@ PreparedCloud PrepareCloud(PlyCloud cloud, size_t non_finite_dropped, const Segm
   out.features.resize(static_cast<Eigen::Index>(m), static_cast<Eigen::Index>(names.size()));
   for (size_t i = 0; i < m; ++i) {
     Eigen::Index c = 0;
-    for (int b = 0; b < kFpfhBins; ++b) out.features(i, c++) = fpfh[i * kFpfhBins + b];
-    if (o.curvature) out.features(i, c++) = sf.curvature[i];
-    if (o.normal_z) out.features(i, c++) = std::abs(sf.normals[i].z());
+    const size_t r = cell_of[i];
+    for (int b = 0; b < kFpfhBins; ++b) out.features(i, c++) = fpfh[r * kFpfhBins + b];
+    if (o.curvature) out.features(i, c++) = sf.curvature[r];
+    if (o.normal_z) out.features(i, c++) = std::abs(sf.normals[r].z());
     if (o.global != GlobalFeatureMode::kNone) out.features(i, c++) = out.global.distance[i];
   }
   Json feats = {{"layout", o.Layout()},
@@ -306,7 +345,9 @@ PreparedCloud PrepareCloud(PlyCloud cloud, size_t non_finite_dropped, const Segm
                 {"normals_seconds", t_normals},
                 {"fpfh_seconds", t_fpfh},
                 {"global_seconds", t_global},
-                {"mean_fpfh_neighbours", double(nb_h.index.size()) / double(std::max<size_t>(m, 1))}};
+                {"feature_points", fpoints.size()},
+                {"voxel_m", o.voxel_m},
+                {"mean_fpfh_neighbours", double(nb_h.index.size()) / double(std::max<size_t>(fpoints.size(), 1))}};
   if (o.global != GlobalFeatureMode::kNone) {
     feats["mode_xy"] = {out.global.whole.mode.x(), out.global.whole.mode.y()};
     feats["bandwidth_xy"] = {out.global.whole.bandwidth.x(), out.global.whole.bandwidth.y()};

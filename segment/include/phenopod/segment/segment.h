@@ -36,6 +36,13 @@ struct SegmentOptions {
   int k_normals = 15;          // neighbours for PCA normals and curvature (k_N)
   int k_fpfh = 125;            // neighbours for FPFH (k_H); used when fpfh_radius_m is 0
   double fpfh_radius_m = 0.0;  // > 0: FPFH over this radius instead of k_H neighbours
+  // > 0: the local features (normals, curvature, FPFH) are computed on the centroids of a voxel
+  // grid of this cell size and each point takes its cell's. Keeps k_H neighbours at the same
+  // physical scale on clouds of very different density: a fused pod cloud (0.4-0.5 mm spacing)
+  // puts 125 neighbours within 4-8 mm, flat on a 1 cm stem and on a leaf alike, where a 2 m
+  // turntable cloud (3-4 mm spacing) reaches 17-22 mm. Offered, not the default: measured
+  // better for the SVM but worse after the CRF on held-out pod plants (docs/segment.md).
+  double voxel_m = 0.0;
   bool curvature = true;       // add PCA curvature to the feature vector
   bool normal_z = true;        // add |n_z| (stems have horizontal normals) to the feature vector
   GlobalFeatureMode global = GlobalFeatureMode::kWhole;  // the KDE-mode distance feature
@@ -70,6 +77,7 @@ struct SegmentOptions {
     s.Add("features.k_normals", &k_normals, "neighbours for PCA normals and curvature (k_N)", AtLeast(3));
     s.Add("features.k_fpfh", &k_fpfh, "neighbours for FPFH (k_H), when features.fpfh_radius_m is 0", AtLeast(5));
     s.Add("features.fpfh_radius_m", &fpfh_radius_m, "FPFH over this radius instead of k_H neighbours (0 = k_H)", AtLeast(0.0));
+    s.Add("features.voxel_m", &voxel_m, "local features on voxel-grid centroids of this size (0 = on every point)", AtLeast(0.0));
     s.Add("features.curvature", &curvature, "add PCA curvature to the feature vector");
     s.Add("features.normal_z", &normal_z, "add |n_z| of the PCA normal to the feature vector");
     s.AddChoice("features.global", &global,
