@@ -15,7 +15,7 @@ namespace fs = std::filesystem;
 namespace {
 
 // Same frames through our pipeline and through the PCL kd-tree baseline, one thread.
-int Bench(const fs::path& work, const std::string& crop_arg, int repeat, const CropOptions& o) {
+int Bench(const fs::path& work, const std::string& crop_arg, int repeat, bool baseline, const CropOptions& o) {
   cv::setNumThreads(1);
   const Scan scan = LoadScan(ScanOfWork(work));
   Crop crop;
@@ -38,17 +38,18 @@ int Bench(const fs::path& work, const std::string& crop_arg, int repeat, const C
   for (int r = 0; r < repeat; ++r) {
     for (size_t k = 0; k < frames.size(); ++k) {
       FrameResult res[2];
-      for (int b = 0; b < 2; ++b) {
+      for (int b = 0; b < (baseline ? 2 : 1); ++b) {
         res[b] = ProcessFrame(frames[k], crop, poses[k], o, b == 1);
         StepTimes& s = sum[b];
         s.neighbours += res[b].times.neighbours;
         s.noise += res[b].times.noise;
         s.gradients += res[b].times.gradients;
         s.api += res[b].times.api;
+        s.curvature += res[b].times.curvature;
         s.segment += res[b].times.segment;
         s.total += res[b].times.total;
       }
-      if (r == 0) {
+      if (r == 0 && baseline) {
         for (size_t i = 0; i < res[0].labels.size(); ++i) differing_labels += res[0].labels[i] != res[1].labels[i];
         pixels += res[0].labels.size();
         Features fa, fb;
@@ -98,6 +99,7 @@ int Bench(const fs::path& work, const std::string& crop_arg, int repeat, const C
   row("further noise filter (3-D regions)", &StepTimes::noise);
   row("Sobel G_z, G_I", &StepTimes::gradients);
   row("API per column", &StepTimes::api);
+  row("curvature where a rule needs it", &StepTimes::curvature);
   row("S1/S2 and crop steps", &StepTimes::segment);
   row("total (frame in memory)", &StepTimes::total);
   std::printf("  %-34s %10.3f\n", "across frames (ours, per frame)", track_ms);
@@ -122,6 +124,7 @@ int RunCropCommand(int argc, char** argv) {
     CommonOptions common;
     std::string work, crop, scan, gt, json_out;
     int repeat = 3;
+    bool no_baseline = false;
     EvaluateRequest eval;
     app.add_option("--in", work, "work folder with a completed reconstruct (tof ingest)")->required();
     AddCommonOptions(app, common);
@@ -139,6 +142,7 @@ int RunCropCommand(int argc, char** argv) {
       app.description("Frames per second of segment crop against the PCL kd-tree baseline, one thread.");
       app.add_option("--crop", crop, "broccoli or greenbean (default: the scan's crop)");
       app.add_option("--repeat", repeat, "passes over the frames")->check(CLI::PositiveNumber)->capture_default_str();
+      app.add_flag("--no-baseline", no_baseline, "ours only, without the PCL kd-tree baseline (for profiling)");
     }
     app.parse(argc - 1, argv + 1);
     SetupLogging("segment", ParseLogLevel(common.log_level));
@@ -158,7 +162,7 @@ int RunCropCommand(int argc, char** argv) {
       eval.json_out = json_out;
       EvaluateCrop(eval, options);
     } else {
-      return Bench(work, crop, repeat, options);
+      return Bench(work, crop, repeat, !no_baseline, options);
     }
     return 0;
   });

@@ -4,6 +4,7 @@
 #include <pcl/point_types.h>
 
 #include <Eigen/Eigenvalues>
+#include <emmintrin.h>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -214,9 +215,41 @@ void FinishFeatures(const Frame& fr, const CropOptions& o, const std::vector<Mom
   }
 }
 
+// For a 4-bit mask, the indices of its set bits, packed first; and their number.
+struct LaneTable {
+  alignas(16) int32_t lanes[16][4];
+  uint8_t count[16];
+  LaneTable() {
+    for (int m = 0; m < 16; ++m) {
+      int k = 0;
+      for (int b = 0; b < 4; ++b)
+        if (m & (1 << b)) lanes[m][k++] = b;
+      for (int b = k; b < 4; ++b) lanes[m][b] = 0;
+      count[m] = static_cast<uint8_t>(k);
+    }
+  }
+};
+const LaneTable kLaneTable;
+const auto& kLanes = kLaneTable.lanes;
+const auto& kLaneCount = kLaneTable.count;
+
+// delta of point i from its complete, sorted neighbour list (NaN when invalid or with too few
+// neighbours); the offsets are summed in list order, as FinishFeatures' per-pair accumulation.
+float PointCurvature(const Frame& fr, const CropOptions& o, const Features& f, size_t i) {
+  const int cnt = f.start[i + 1] - f.start[i];
+  if (!fr.valid[i] || cnt < o.curvature_min_neighbours) return std::numeric_limits<float>::quiet_NaN();
+  Moments m;
+  const float px = fr.x[i], py = fr.y[i], pz = fr.z[i];
+  for (int32_t e = f.start[i]; e < f.start[i + 1]; ++e) {
+    const size_t j = static_cast<size_t>(f.adj[static_cast<size_t>(e)]);
+    m.Add(fr.x[j] - px, fr.y[j] - py, fr.z[j] - pz);
+  }
+  return Curvature(m, cnt);
+}
+
 }  // namespace
 
-void ComputeNeighbours(const Frame& fr, const CropOptions& o, Features* f) {
+void ComputeNeighbours(const Frame& fr, const CropOptions& o, Features* f, bool with_curvature) {
   const int w = fr.width, h = fr.height;
   const size_t n = fr.size();
   f->focal_px = EstimateFocal(fr);
@@ -225,35 +258,87 @@ void ComputeNeighbours(const Frame& fr, const CropOptions& o, Features* f) {
   // t the largest |x/z| in the image, and z_q >= z_p - r.
   const double half_fov = std::max(w, h) / 2.0 / std::max(f->focal_px, 1.0);
   const double bound = std::max(f->focal_px, 1.0) * r * std::sqrt(1 + half_fov * half_fov);
-  // Scratch kept per thread: a fresh ~2.5 MB per frame cost page faults on every frame.
-  thread_local std::vector<Moments> moments;
-  thread_local std::vector<std::pair<int32_t, int32_t>> pairs;
-  moments.assign(n, Moments{});
-  pairs.clear();
-  pairs.reserve(n * 8);
+  const float* __restrict X = fr.x.data();
+  const float* __restrict Y = fr.y.data();
+  const float* __restrict Z = fr.z.data();
+  const uint8_t* __restrict valid = fr.valid.data();
+  // Pass 1, the search: the forward neighbours of each point (in a later row, or to its right),
+  // in pixel order. Each pair is found once, from the point whose window holds the other (every
+  // point's window holds all of its neighbours). The candidate is stored unconditionally and
+  // kept by advancing the count (no branch on the distance test, which mispredicts often).
+  // Scratch kept per thread: fresh buffers per frame cost page faults on every frame.
+  thread_local std::vector<int32_t> fwd, fwd_start, fill;
+  fwd_start.resize(n + 1);
+  if (fwd.size() < n * 8) fwd.resize(n * 8);
+  std::vector<int32_t>& count = f->start;  // counts at [i + 1] first, then the CSR offsets
+  count.assign(n + 1, 0);
+  const int max_window = o.max_window_px;
+  const size_t max_candidates = static_cast<size_t>(max_window) * (2 * max_window + 2);
+  size_t k = 0;
   for (int v = 0; v < h; ++v) {
     for (int u = 0; u < w; ++u) {
       const size_t i = static_cast<size_t>(v) * w + u;
-      if (!fr.valid[i]) continue;
-      const float px = fr.x[i], py = fr.y[i], pz = fr.z[i];
-      const int win = std::min(o.max_window_px, static_cast<int>(std::ceil(bound / std::max(1e-3, static_cast<double>(pz - r)))));
-      // Forward half-window only: each pair is found once, from the point whose window holds
-      // the other (every point's window holds all of its neighbours).
+      fwd_start[i] = static_cast<int32_t>(k);
+      if (!valid[i]) continue;
+      if (fwd.size() < k + max_candidates + 4) fwd.resize(2 * (k + max_candidates + 4));
+      int32_t* __restrict out = fwd.data();
+      const float px = X[i], py = Y[i], pz = Z[i];
+      const int win = std::min(max_window, static_cast<int>(std::ceil(bound / std::max(1e-3, static_cast<double>(pz - r)))));
+      const size_t first = k;
+      const __m128 vx = _mm_set1_ps(px), vy = _mm_set1_ps(py), vz = _mm_set1_ps(pz), vr2 = _mm_set1_ps(r2);
       for (int dv = 0; dv <= win && v + dv < h; ++dv) {
         const int u0 = dv == 0 ? u + 1 : std::max(0, u - win), u1 = std::min(w - 1, u + win);
         const size_t row = static_cast<size_t>(v + dv) * w;
-        for (int uu = u0; uu <= u1; ++uu) {
+        int uu = u0;
+        // Four candidates at a time (SSE2, the x86-64 baseline): the same float arithmetic as
+        // the scalar loop below, the kept ones packed by a lane table. Measured faster than
+        // the scalar loop, which the compiler does not vectorise (the packing).
+        for (; uu + 3 <= u1 && row + uu + 4 <= n; uu += 4) {
           const size_t j = row + uu;
-          const float dx = fr.x[j] - px, dy = fr.y[j] - py, dz = fr.z[j] - pz;
-          if (!(dx * dx + dy * dy + dz * dz <= r2)) continue;  // NaN (invalid) fails too
-          moments[i].Add(dx, dy, dz);
-          moments[j].Add(-dx, -dy, -dz);
-          pairs.emplace_back(static_cast<int32_t>(i), static_cast<int32_t>(j));
+          const __m128 dx = _mm_sub_ps(_mm_loadu_ps(X + j), vx), dy = _mm_sub_ps(_mm_loadu_ps(Y + j), vy),
+                       dz = _mm_sub_ps(_mm_loadu_ps(Z + j), vz);
+          const __m128 d2 = _mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, dx), _mm_mul_ps(dy, dy)), _mm_mul_ps(dz, dz));
+          const int mask = _mm_movemask_ps(_mm_cmple_ps(d2, vr2));  // NaN (invalid) fails
+          _mm_storeu_si128(reinterpret_cast<__m128i*>(out + k),
+                           _mm_add_epi32(_mm_set1_epi32(static_cast<int32_t>(j)), _mm_load_si128(reinterpret_cast<const __m128i*>(kLanes[mask]))));
+          k += kLaneCount[mask];
+        }
+        for (; uu <= u1; ++uu) {
+          const size_t j = row + uu;
+          const float dx = X[j] - px, dy = Y[j] - py, dz = Z[j] - pz;
+          out[k] = static_cast<int32_t>(j);
+          k += dx * dx + dy * dy + dz * dz <= r2;  // NaN (invalid) fails too
         }
       }
+      count[i + 1] += static_cast<int32_t>(k - first);
+      for (size_t e = first; e < k; ++e) ++count[static_cast<size_t>(out[e]) + 1];
     }
   }
-  FinishFeatures(fr, o, moments, pairs, f);
+  fwd_start[n] = static_cast<int32_t>(k);
+  for (size_t i = 0; i < n; ++i) count[i + 1] += count[i];
+  const std::vector<int32_t>& start = f->start;
+  f->adj.resize(static_cast<size_t>(start[n]));
+  fill.assign(start.begin(), start.end() - 1);
+  f->nc.resize(n);
+  f->curvature.assign(n, std::numeric_limits<float>::quiet_NaN());
+  int32_t* __restrict adj = f->adj.data();
+  // Pass 2: the CSR graph. When point i is reached, its earlier neighbours are already in its
+  // list (written by them, in pixel order) and its forward ones follow: each list is sorted,
+  // complete, and sums its offsets in the same order as a per-pair accumulation would.
+  for (size_t i = 0; i < n; ++i) {
+    for (int32_t e = fwd_start[i]; e < fwd_start[i + 1]; ++e) {
+      const int32_t j = fwd[static_cast<size_t>(e)];
+      adj[fill[i]++] = j;
+      adj[fill[static_cast<size_t>(j)]++] = static_cast<int32_t>(i);
+    }
+    f->nc[i] = static_cast<uint16_t>(std::min(start[i + 1] - start[i], 65535));
+    if (with_curvature) f->curvature[i] = PointCurvature(fr, o, *f, i);
+  }
+}
+
+void ComputeCurvature(const Frame& fr, const CropOptions& o, const std::vector<uint8_t>& wanted, Features* f) {
+  for (size_t i = 0; i < fr.size(); ++i)
+    if (wanted[i]) f->curvature[i] = PointCurvature(fr, o, *f, i);
 }
 
 void ComputeNeighboursPcl(const Frame& fr, const CropOptions& o, Features* f) {
@@ -290,64 +375,82 @@ void ComputeNeighboursPcl(const Frame& fr, const CropOptions& o, Features* f) {
 
 void RemoveSparseRegions(const CropOptions& o, const Features& f, Frame* fr) {
   const size_t n = fr->size();
-  std::vector<int32_t> region(n, -1), stack;
-  std::vector<int32_t> members;
+  const int min_points = o.min_region_points;
+  // A point with at least min_points - 1 neighbours is in a large enough region, so only the
+  // regions of points with fewer need a search, and it stops as soon as it proves the region
+  // large enough. 0 unknown, 1 large enough, 2 searched and too small.
+  thread_local std::vector<uint8_t> state;
+  thread_local std::vector<int32_t> stack, members;
+  state.assign(n, 0);
   for (size_t s = 0; s < n; ++s) {
-    if (!fr->valid[s] || region[s] >= 0) continue;
-    members.clear();
+    if (!fr->valid[s] || state[s] || f.nc[s] + 1 >= min_points) continue;
+    members.assign(1, static_cast<int32_t>(s));
     stack.assign(1, static_cast<int32_t>(s));
-    region[s] = static_cast<int32_t>(s);
-    while (!stack.empty()) {
+    state[s] = 2;
+    bool large = false;
+    while (!stack.empty() && !large) {
       const int32_t i = stack.back();
       stack.pop_back();
-      members.push_back(i);
       for (int32_t k = f.start[static_cast<size_t>(i)]; k < f.start[static_cast<size_t>(i) + 1]; ++k) {
-        const int32_t j = f.adj[static_cast<size_t>(k)];
-        if (region[static_cast<size_t>(j)] < 0) {
-          region[static_cast<size_t>(j)] = static_cast<int32_t>(s);
-          stack.push_back(j);
+        const size_t j = static_cast<size_t>(f.adj[static_cast<size_t>(k)]);
+        if (state[j] == 2) continue;
+        if (state[j] == 1 || f.nc[j] + 1 >= min_points) {
+          large = true;
+          break;
         }
+        state[j] = 2;
+        members.push_back(static_cast<int32_t>(j));
+        stack.push_back(static_cast<int32_t>(j));
       }
+      if (static_cast<int>(members.size()) >= min_points) large = true;
     }
-    if (static_cast<int>(members.size()) < o.min_region_points)
-      for (int32_t i : members) fr->valid[static_cast<size_t>(i)] = 0;
+    for (int32_t i : members) {
+      state[static_cast<size_t>(i)] = large ? 1 : 2;
+      if (!large) fr->valid[static_cast<size_t>(i)] = 0;
+    }
   }
 }
 
 void ComputeGradients(const Frame& fr, Features* f) {
   const int w = fr.width, h = fr.height;
+  const size_t n = fr.size();
   // Invalid pixels take the mean of their valid 3x3 neighbours (else 0), so that a single
   // saturated pixel inside a leaf does not read as a depth or amplitude edge.
-  cv::Mat depth(h, w, CV_32F), amp(h, w, CV_32F);
+  thread_local cv::Mat depth, amp, gx, gy;
+  depth.create(h, w, CV_32F);
+  amp.create(h, w, CV_32F);
+  float* __restrict dp = depth.ptr<float>(0);
+  float* __restrict ap = amp.ptr<float>(0);
+  const float* __restrict Z = fr.z.data();
+  const float* __restrict A = fr.amplitude.data();
+  const uint8_t* __restrict valid = fr.valid.data();
+  for (size_t i = 0; i < n; ++i) {
+    dp[i] = valid[i] ? Z[i] * 1000.0f : 0.0f;
+    ap[i] = valid[i] ? A[i] : 0.0f;
+  }
   for (int v = 0; v < h; ++v)
     for (int u = 0; u < w; ++u) {
       const size_t i = static_cast<size_t>(v) * w + u;
-      if (fr.valid[i]) {
-        depth.at<float>(v, u) = fr.z[i] * 1000.0f;
-        amp.at<float>(v, u) = fr.amplitude[i];
-        continue;
-      }
+      if (valid[i]) continue;
       float sd = 0, sa = 0;
       int k = 0;
-      for (int dv = -1; dv <= 1; ++dv)
-        for (int du = -1; du <= 1; ++du) {
-          const int uu = u + du, vv = v + dv;
-          if (uu < 0 || vv < 0 || uu >= w || vv >= h) continue;
+      for (int vv = std::max(0, v - 1); vv <= std::min(h - 1, v + 1); ++vv)
+        for (int uu = std::max(0, u - 1); uu <= std::min(w - 1, u + 1); ++uu) {
           const size_t j = static_cast<size_t>(vv) * w + uu;
-          if (!fr.valid[j]) continue;
-          sd += fr.z[j] * 1000.0f;
-          sa += fr.amplitude[j];
+          if (!valid[j]) continue;
+          sd += Z[j] * 1000.0f;
+          sa += A[j];
           ++k;
         }
-      depth.at<float>(v, u) = k ? sd / k : 0.0f;
-      amp.at<float>(v, u) = k ? sa / k : 0.0f;
+      dp[i] = k ? sd / k : 0.0f;
+      ap[i] = k ? sa / k : 0.0f;
     }
   auto magnitude = [&](const cv::Mat& image, std::vector<float>* out) {
-    cv::Mat gx, gy, mag;
     cv::Sobel(image, gx, CV_32F, 1, 0, 3, 1, 0, cv::BORDER_REPLICATE);
     cv::Sobel(image, gy, CV_32F, 0, 1, 3, 1, 0, cv::BORDER_REPLICATE);
+    out->resize(n);
+    cv::Mat mag(h, w, CV_32F, out->data());
     cv::magnitude(gx, gy, mag);
-    out->assign(mag.begin<float>(), mag.end<float>());
   };
   magnitude(depth, &f->gz);
   magnitude(amp, &f->gi);
@@ -355,22 +458,32 @@ void ComputeGradients(const Frame& fr, Features* f) {
 
 void ComputeApi(const Frame& fr, Features* f) {
   const int w = fr.width, h = fr.height;
-  f->api.assign(fr.size(), 0.0f);
-  std::vector<int> hist(257);
+  const size_t n = fr.size();
+  f->api.assign(n, 0.0f);
+  // The 8-bit bin of each pixel first, in one row-major pass (the column passes then read a
+  // 25 kB array); lround for a non-negative value, without the library call.
+  thread_local std::vector<uint8_t> bin;
+  bin.resize(n);
+  for (size_t i = 0; i < n; ++i) {
+    const float a = fr.amplitude[i];
+    const int b = static_cast<int>(a);
+    bin[i] = static_cast<uint8_t>(std::min(255, b + (a - static_cast<float>(b) >= 0.5f)));
+  }
+  int hist[257];
   for (int u = 0; u < w; ++u) {
-    std::fill(hist.begin(), hist.end(), 0);
-    int n = 0;
+    std::fill(hist, hist + 257, 0);
+    int count = 0;
     for (int v = 0; v < h; ++v) {
       const size_t i = static_cast<size_t>(v) * w + u;
       if (!fr.valid[i]) continue;
-      ++hist[static_cast<size_t>(std::lround(fr.amplitude[i])) + 1];
-      ++n;
+      ++hist[bin[i] + 1];
+      ++count;
     }
-    if (n == 0) continue;
-    for (size_t b = 1; b < hist.size(); ++b) hist[b] += hist[b - 1];  // hist[a] = count below a
+    if (count == 0) continue;
+    for (size_t b = 1; b < 257; ++b) hist[b] += hist[b - 1];  // hist[a] = count below a
     for (int v = 0; v < h; ++v) {
       const size_t i = static_cast<size_t>(v) * w + u;
-      if (fr.valid[i]) f->api[i] = static_cast<float>(hist[static_cast<size_t>(std::lround(fr.amplitude[i]))]) / n;
+      if (fr.valid[i]) f->api[i] = static_cast<float>(hist[bin[i]]) / count;
     }
   }
 }

@@ -19,8 +19,12 @@ using Mask = std::vector<uint8_t>;
 
 size_t Count(const Mask& m) { return static_cast<size_t>(std::count(m.begin(), m.end(), 1)); }
 
+bool PassesBesidesCurvature(const Thresholds& t, const Features& f, size_t i) {
+  return f.gz[i] <= t.max_gz && f.gi[i] <= t.max_gi && f.nc[i] >= t.min_nc && f.api[i] >= t.min_api;
+}
+
 bool Passes(const Thresholds& t, const Features& f, size_t i) {
-  if (!(f.gz[i] <= t.max_gz) || !(f.gi[i] <= t.max_gi) || f.nc[i] < t.min_nc || !(f.api[i] >= t.min_api)) return false;
+  if (!PassesBesidesCurvature(t, f, i)) return false;
   // A curvature rule needs a defined delta (the paper: points without enough neighbours have
   // no valid curvature); 1.0 means no rule.
   if (t.max_curvature < 1.0 && !(f.curvature[i] <= t.max_curvature)) return false;
@@ -57,17 +61,36 @@ void FilterRegions2d(const Frame& fr, const Features& f, int min_px, double max_
 void FilterRegionsMedian(const Frame& fr, const Features& f, double max_gi, double max_gz, Mask* m) {
   cv::Mat labels;
   const int count = cv::connectedComponents(AsMat(fr, *m), labels, 8, CV_32S);
-  std::vector<std::vector<float>> gi(static_cast<size_t>(count)), gz(static_cast<size_t>(count));
+  if (count <= 1) return;
   const int32_t* lab = labels.ptr<int32_t>(0);
-  for (size_t i = 0; i < m->size(); ++i)
-    if (lab[i] > 0) gi[static_cast<size_t>(lab[i])].push_back(f.gi[i]), gz[static_cast<size_t>(lab[i])].push_back(f.gz[i]);
-  auto median = [](std::vector<float>& v) {
-    std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
-    return v[v.size() / 2];
+  // The gradients of each region in one array, grouped by region (a counting sort).
+  thread_local std::vector<int32_t> offset;
+  thread_local std::vector<float> gi, gz;
+  offset.assign(static_cast<size_t>(count) + 1, 0);
+  for (size_t i = 0; i < m->size(); ++i) ++offset[static_cast<size_t>(lab[i]) + 1];
+  offset[1] = 0;  // the background is not gathered
+  for (size_t c = 1; c <= static_cast<size_t>(count); ++c) offset[c] += offset[c - 1];
+  gi.resize(static_cast<size_t>(offset[static_cast<size_t>(count)]));
+  gz.resize(gi.size());
+  {
+    std::vector<int32_t> fill(offset.begin(), offset.end() - 1);
+    for (size_t i = 0; i < m->size(); ++i)
+      if (lab[i] > 0) {
+        const size_t k = static_cast<size_t>(fill[static_cast<size_t>(lab[i])]++);
+        gi[k] = f.gi[i];
+        gz[k] = f.gz[i];
+      }
+  }
+  auto median = [](std::vector<float>& v, int32_t a, int32_t b) {
+    const auto first = v.begin() + a, mid = first + (b - a) / 2;
+    std::nth_element(first, mid, v.begin() + b);
+    return *mid;
   };
   std::vector<uint8_t> keep(static_cast<size_t>(count), 1);
-  for (size_t c = 1; c < static_cast<size_t>(count); ++c)
-    keep[c] = !((max_gi > 0 && median(gi[c]) > max_gi) || (max_gz > 0 && median(gz[c]) > max_gz));
+  for (size_t c = 1; c < static_cast<size_t>(count); ++c) {
+    const int32_t a = offset[c], b = offset[c + 1];
+    keep[c] = !((max_gi > 0 && median(gi, a, b) > max_gi) || (max_gz > 0 && median(gz, a, b) > max_gz));
+  }
   for (size_t i = 0; i < m->size(); ++i)
     if ((*m)[i]) (*m)[i] = keep[static_cast<size_t>(lab[i])];
 }
@@ -76,7 +99,8 @@ void FilterRegionsMedian(const Frame& fr, const Features& f, double max_gi, doub
 // (rounds < 0) or for `rounds` rounds.
 template <class Allowed>
 void Grow3d(const Features& f, int rounds, Mask* m, Allowed allowed) {
-  std::vector<int32_t> front, next;
+  thread_local std::vector<int32_t> front, next;
+  front.clear();
   for (size_t i = 0; i < m->size(); ++i)
     if ((*m)[i]) front.push_back(static_cast<int32_t>(i));
   for (int round = 0; (rounds < 0 || round < rounds) && !front.empty(); ++round) {
@@ -94,9 +118,11 @@ void Grow3d(const Features& f, int rounds, Mask* m, Allowed allowed) {
 
 // Removes 3-D regions (10 mm connectivity) of `m` with fewer than `min_points` points.
 void FilterRegions3d(const Features& f, int min_points, Mask* m) {
+  if (min_points <= 1) return;  // every region has a point
   const size_t n = m->size();
-  std::vector<uint8_t> seen(n, 0);
-  std::vector<int32_t> stack, members;
+  thread_local std::vector<uint8_t> seen;
+  thread_local std::vector<int32_t> stack, members;
+  seen.assign(n, 0);
   for (size_t s = 0; s < n; ++s) {
     if (!(*m)[s] || seen[s]) continue;
     members.clear();
@@ -246,8 +272,10 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
   // buffers avoids the page faults of fresh multi-megabyte allocations per frame.
   thread_local Features f;
   const auto t0 = Clock::now();
+  // Ours: delta is computed after the other features, only where a curvature rule is reached
+  // (ComputeCurvature); the PCL baseline computes it everywhere, as the paper's step 2.
   if (pcl_baseline) ComputeNeighboursPcl(fr, o, &f);
-  else ComputeNeighbours(fr, o, &f);
+  else ComputeNeighbours(fr, o, &f, false);
   const auto t1 = Clock::now();
   RemoveSparseRegions(o, f, &fr);
   const auto t2 = Clock::now();
@@ -257,7 +285,8 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
   const auto t4 = Clock::now();
   const size_t n = fr.size();
   r.height_m.assign(n, std::numeric_limits<float>::quiet_NaN());
-  std::vector<float> height_mm(n, 0.0f);
+  thread_local std::vector<float> height_mm;
+  height_mm.assign(n, 0.0f);
   const Eigen::Matrix4f m = world_from_camera.cast<float>();
   for (size_t i = 0; i < n; ++i) {
     if (!fr.valid[i]) continue;
@@ -266,13 +295,26 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
     height_mm[i] = z * 1000.0f;
   }
   // Ours, not the paper's: a crop pixel stands above the soil. Points lower than
-  // min_crop_height_m take no part in S1/S2 or any growing step (0 = the paper).
-  Frame candidates = fr;
+  // min_crop_height_m take no part in S1/S2 or any growing step (0 = the paper). The frame's
+  // own mask is narrowed for the crop steps and restored for the labels (no frame copy).
+  const std::vector<uint8_t> all_valid = fr.valid;
   if (o.min_crop_height_m > 0)
     for (size_t i = 0; i < n; ++i)
-      if (candidates.valid[i] && r.height_m[i] < o.min_crop_height_m) candidates.valid[i] = 0;
-  const std::vector<uint8_t> mask = crop == Crop::kBroccoli ? SegmentBroccoli(candidates, f, height_mm, o.broccoli)
-                                                            : SegmentGreenBean(candidates, f, o.greenbean);
+      if (fr.valid[i] && r.height_m[i] < o.min_crop_height_m) fr.valid[i] = 0;
+  const Thresholds* sets[2] = {crop == Crop::kBroccoli ? &o.broccoli.s1 : &o.greenbean.s1,
+                               crop == Crop::kBroccoli ? &o.broccoli.s2 : &o.greenbean.s2};
+  if (!pcl_baseline && (sets[0]->max_curvature < 1.0 || sets[1]->max_curvature < 1.0)) {
+    thread_local std::vector<uint8_t> wanted;
+    wanted.assign(n, 0);
+    for (size_t i = 0; i < n; ++i)
+      for (const Thresholds* t : sets)
+        if (fr.valid[i] && t->max_curvature < 1.0 && PassesBesidesCurvature(*t, f, i)) wanted[i] = 1;
+    ComputeCurvature(fr, o, wanted, &f);
+  }
+  const auto t4c = Clock::now();
+  const std::vector<uint8_t> mask = crop == Crop::kBroccoli ? SegmentBroccoli(fr, f, height_mm, o.broccoli)
+                                                            : SegmentGreenBean(fr, f, o.greenbean);
+  fr.valid = all_valid;
   std::vector<uint8_t> crop_mask = mask;
   if (crop == Crop::kBroccoli && o.broccoli.min_plant_area_cm2 > 0) {
     // Ours, not the paper's: a broccoli plant is big; a crop component whose top-view area is
@@ -308,7 +350,8 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
   r.times.noise = ms(t1, t2);
   r.times.gradients = ms(t2, t3);
   r.times.api = ms(t3, t4);
-  r.times.segment = ms(t4, t5);
+  r.times.curvature = ms(t4, t4c);
+  r.times.segment = ms(t4c, t5);
   r.times.total = ms(t0, t5);
   return r;
 }

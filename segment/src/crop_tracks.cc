@@ -19,6 +19,7 @@ namespace {
 
 struct Component {
   std::vector<int32_t> pixels;
+  std::vector<Eigen::Vector4f> points;  // homogeneous camera-frame points of the pixels
   double area_m2 = 0;
 };
 
@@ -69,6 +70,9 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
       Component comp;
       comp.pixels = std::move(px[static_cast<size_t>(c)]);
       for (int32_t i : comp.pixels) comp.area_m2 += TopViewArea(fr, static_cast<size_t>(i), up, k.fx);
+      comp.points.reserve(comp.pixels.size());
+      for (int32_t i : comp.pixels)
+        comp.points.emplace_back(fr.x[static_cast<size_t>(i)], fr.y[static_cast<size_t>(i)], fr.z[static_cast<size_t>(i)], 1.0f);
       fc[f].comps.push_back(std::move(comp));
       renumber[static_cast<size_t>(c)] = static_cast<int32_t>(fc[f].comps.size());
     }
@@ -89,7 +93,6 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
   std::vector<int> seen(static_cast<size_t>(nodes), 0), confirmed(static_cast<size_t>(nodes), 0);
   const size_t span = static_cast<size_t>(o.track_frames);
   for (size_t f = 0; f < nf; ++f) {
-    const Frame& fr = *pass[f].frame;
     for (size_t g = f > span ? f - span : 0; g < nf && g <= f + span; ++g) {
       if (g == f) continue;
       const Frame& fg = *pass[g].frame;
@@ -98,15 +101,16 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
       for (size_t c = 0; c < fc[f].comps.size(); ++c) {
         hits.assign(fc[g].comps.size() + 1, 0);
         int inside = 0;
-        for (int32_t i : fc[f].comps[c].pixels) {
-          const Eigen::Vector4f p(fr.x[static_cast<size_t>(i)], fr.y[static_cast<size_t>(i)], fr.z[static_cast<size_t>(i)], 1.0f);
+        const uint8_t* vg = fg.valid.data();
+        const float* zg = fg.z.data();
+        for (const Eigen::Vector4f& p : fc[f].comps[c].points) {
           const Eigen::Vector4f q = m * p;
           if (!(q.z() > 0)) continue;
           const double u = k.fx * q.x() / q.z() + k.cx, v = k.fy * q.y() / q.z() + k.cy;
           if (!(u >= 0 && v >= 0 && u < fg.width && v < fg.height)) continue;
           ++inside;
           const size_t j = static_cast<size_t>(static_cast<int>(v)) * fg.width + static_cast<size_t>(static_cast<int>(u));
-          if (!fg.valid[j] || !(std::abs(fg.z[j] - q.z()) <= tol)) continue;
+          if (!vg[j] || !(std::abs(zg[j] - q.z()) <= tol)) continue;
           ++hits[static_cast<size_t>(lg[j])];
         }
         if (inside == 0) continue;
@@ -163,27 +167,44 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
   if (vote <= 0) return summary;
   std::vector<std::vector<uint8_t>> snapshot(nf);
   for (size_t f = 0; f < nf; ++f) snapshot[f] = pass[f].result->labels;
+  std::vector<uint8_t> views, crop_views;
+  std::vector<int32_t> voters;           // the pixels that take part, in pixel order
+  std::vector<Eigen::Vector4f> points;   // ... and their homogeneous camera-frame points
   for (size_t f = 0; f < nf; ++f) {
     const Frame& fr = *pass[f].frame;
     FrameResult& res = *pass[f].result;
     const size_t n = fr.size();
-    std::vector<uint8_t> views(n, 0), crop_views(n, 0);
+    views.assign(n, 0);
+    crop_views.assign(n, 0);
+    voters.clear();
+    points.clear();
     for (size_t i = 0; i < n; ++i)
-      if (fr.valid[i] && snapshot[f][i] != 0) views[i] = 1, crop_views[i] = snapshot[f][i] == 6;
+      if (fr.valid[i] && snapshot[f][i] != 0) {
+        views[i] = 1, crop_views[i] = snapshot[f][i] == 6;
+        if (res.height_m[i] >= o.min_crop_height_m) {
+          voters.push_back(static_cast<int32_t>(i));
+          points.emplace_back(fr.x[i], fr.y[i], fr.z[i], 1.0f);
+        }
+      }
+    const float fx = static_cast<float>(k.fx), fy = static_cast<float>(k.fy);
+    const float cx = static_cast<float>(k.cx), cy = static_cast<float>(k.cy);
     for (size_t g = f > span ? f - span : 0; g < nf && g <= f + span; ++g) {
       if (g == f) continue;
       const Frame& fg = *pass[g].frame;
       const Eigen::Matrix4f m = (pass[g].pose.inverse() * pass[f].pose).cast<float>();
-      const std::vector<uint8_t>& lg = snapshot[g];
-      for (size_t i = 0; i < n; ++i) {
-        if (!views[i] || !(res.height_m[i] >= o.min_crop_height_m)) continue;
-        const Eigen::Vector4f q = m * Eigen::Vector4f(fr.x[i], fr.y[i], fr.z[i], 1.0f);
+      const uint8_t* lg = snapshot[g].data();
+      const uint8_t* vg = fg.valid.data();
+      const float* zg = fg.z.data();
+      const float wg = static_cast<float>(fg.width), hg = static_cast<float>(fg.height);
+      for (size_t e = 0; e < voters.size(); ++e) {
+        const Eigen::Vector4f q = m * points[e];
         if (!(q.z() > 0)) continue;
-        const float u = static_cast<float>(k.fx) * q.x() / q.z() + static_cast<float>(k.cx);
-        const float v = static_cast<float>(k.fy) * q.y() / q.z() + static_cast<float>(k.cy);
-        if (!(u >= 0 && v >= 0 && u < fg.width && v < fg.height)) continue;
+        const float u = fx * q.x() / q.z() + cx;
+        const float v = fy * q.y() / q.z() + cy;
+        if (!(u >= 0 && v >= 0 && u < wg && v < hg)) continue;
         const size_t j = static_cast<size_t>(static_cast<int>(v)) * fg.width + static_cast<size_t>(static_cast<int>(u));
-        if (!fg.valid[j] || lg[j] == 0 || !(std::abs(fg.z[j] - q.z()) <= tol)) continue;
+        if (!vg[j] || lg[j] == 0 || !(std::abs(zg[j] - q.z()) <= tol)) continue;
+        const size_t i = static_cast<size_t>(voters[e]);
         ++views[i];
         crop_views[i] += lg[j] == 6;
       }

@@ -151,7 +151,12 @@ struct Features {
 // within the radius (bounded from the point's depth and the focal length), checked in 3-D.
 // Written here because PCL's radius search builds and walks a kd-tree for what the pixel grid
 // already gives; bench-crop measures both and tests assert equal output.
-void ComputeNeighbours(const Frame& frame, const CropOptions& options, Features* features);
+// with_curvature false: delta is left NaN everywhere, for ComputeCurvature to fill where wanted.
+void ComputeNeighbours(const Frame& frame, const CropOptions& options, Features* features, bool with_curvature = true);
+// delta (the same value ComputeNeighbours gives) for the pixels where `wanted` is set. The
+// per-frame pipeline asks only where an S1/S2 curvature rule is reached (every other rule of
+// that set passes): the eigen-decomposition was the largest single cost of the neighbour step.
+void ComputeCurvature(const Frame& frame, const CropOptions& options, const std::vector<uint8_t>& wanted, Features* features);
 // Baseline: pcl::KdTreeFLANN radius search per valid point (the same N_C, delta and graph).
 void ComputeNeighboursPcl(const Frame& frame, const CropOptions& options, Features* features);
 // Further noise filter: 3-D regions under min_region_points are invalidated.
@@ -161,7 +166,7 @@ void ComputeApi(const Frame& frame, Features* features);
 
 // Per-step times of one frame, milliseconds.
 struct StepTimes {
-  double read = 0, neighbours = 0, noise = 0, gradients = 0, api = 0, segment = 0, total = 0;
+  double read = 0, neighbours = 0, noise = 0, gradients = 0, api = 0, curvature = 0, segment = 0, total = 0;
 };
 
 // The crop mask (1 = crop) of a frame with its features; `height_mm` is each point's height
