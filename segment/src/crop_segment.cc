@@ -4,7 +4,6 @@
 #include <ctime>
 #include <cmath>
 #include <algorithm>
-#include <deque>
 #include <limits>
 #include <opencv2/imgproc.hpp>
 
@@ -176,7 +175,7 @@ Mask SegmentBroccoli(const Frame& fr, const Features& f, const std::vector<float
   const int w = fr.width, h = fr.height;
   // Step 1: S1 and S2 (Eqs. 7-8).
   Mask s1 = Threshold(fr, f, o.s1), s2 = Threshold(fr, f, o.s2);
-  spdlog::debug("broccoli S1 {} S2 {}", Count(s1), Count(s2));
+  if (spdlog::should_log(spdlog::level::debug)) spdlog::debug("broccoli S1 {} S2 {}", Count(s1), Count(s2));
   // Step 2: opening with a square element, then 2-D regions under min_region_px removed: S12.
   {
     cv::Mat m = AsMat(fr, s1);
@@ -186,26 +185,29 @@ Mask SegmentBroccoli(const Frame& fr, const Features& f, const std::vector<float
   // Step 3: grow in 3-D into S2 until nothing is added; 3-D regions under 30 points removed: S13.
   Grow3d(f, -1, &s1, [&](int32_t, int32_t q) { return s2[static_cast<size_t>(q)] != 0; });
   FilterRegions3d(f, o.min_region_points, &s1);
-  spdlog::debug("broccoli S13 {}", Count(s1));
+  if (spdlog::should_log(spdlog::level::debug)) spdlog::debug("broccoli S13 {}", Count(s1));
   // Step 4: any valid point within 10 mm of the foreground, twice: S14.
   Grow3d(f, o.expand_iterations, &s1, [&](int32_t, int32_t q) { return fr.valid[static_cast<size_t>(q)] != 0; });
   const Mask s14 = s1;
   // Step 5: 3x3 dilation restricted to API > dilation_min_api, five times: S15.
   Mask s15 = s1;
   {
-    Mask grown(s15.size());
+    Mask grown(s15.size()), allowed(s15.size());
+    for (size_t i = 0; i < s15.size(); ++i) allowed[i] = fr.valid[i] && f.api[i] > o.dilation_min_api;
+    const cv::Mat element = cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3));
     for (int it = 0; it < o.dilation_iterations; ++it) {
       cv::Mat src = AsMat(fr, s15), dst(h, w, CV_8U, grown.data());
-      cv::dilate(src, dst, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3)));
-      for (size_t i = 0; i < s15.size(); ++i)
-        s15[i] = s15[i] || (grown[i] && fr.valid[i] && f.api[i] > o.dilation_min_api);
+      cv::dilate(src, dst, element);
+      for (size_t i = 0; i < s15.size(); ++i) s15[i] = static_cast<uint8_t>(s15[i] | (grown[i] & allowed[i]));
     }
   }
   // Step 6: flood from the border background of S14; water moves to a 4-neighbour whose height
   // is at most dam_mm above the pixel it is on. Invalid pixels pass water on at its level.
   std::vector<float> level(s15.size(), std::numeric_limits<float>::quiet_NaN());
   std::vector<uint8_t> wet(s15.size(), 0);
-  std::deque<int32_t> queue;
+  // A FIFO over one array: every pixel enters at most once.
+  std::vector<int32_t> queue(s15.size());
+  size_t head = 0, tail = 0;
   // An invalid seed holds water at ground level: the frame's 5th-percentile height.
   float ground = 0;
   {
@@ -222,14 +224,13 @@ Mask SegmentBroccoli(const Frame& fr, const Features& f, const std::vector<float
     if (s14[i] || wet[i]) return;
     wet[i] = 1;
     level[i] = fr.valid[i] ? height_mm[i] : ground;
-    queue.push_back(static_cast<int32_t>(i));
+    queue[tail++] = static_cast<int32_t>(i);
   };
   for (int u = 0; u < w; ++u) seed(u, 0), seed(u, h - 1);
   for (int v = 0; v < h; ++v) seed(0, v), seed(w - 1, v);
   const float dam = static_cast<float>(o.dam_mm);
-  while (!queue.empty()) {
-    const int32_t p = queue.front();
-    queue.pop_front();
+  while (head < tail) {
+    const int32_t p = queue[head++];
     const int u = p % w, v = p / w;
     const int nu[4] = {u - 1, u + 1, u, u}, nv[4] = {v, v, v - 1, v + 1};
     for (int k = 0; k < 4; ++k) {
@@ -244,14 +245,14 @@ Mask SegmentBroccoli(const Frame& fr, const Features& f, const std::vector<float
         level[q] = lp;
       }
       wet[q] = 1;
-      queue.push_back(static_cast<int32_t>(q));
+      queue[tail++] = static_cast<int32_t>(q);
     }
   }
   Mask out(s15.size(), 0);
   for (size_t i = 0; i < out.size(); ++i) out[i] = s15[i] && !wet[i] && fr.valid[i];
-  spdlog::debug("broccoli S14 {} S15 {} dry {}", Count(s14), Count(s15), Count(out));
+  if (spdlog::should_log(spdlog::level::debug)) spdlog::debug("broccoli S14 {} S15 {} dry {}", Count(s14), Count(s15), Count(out));
   FilterRegions3d(f, o.min_plant_points, &out);
-  spdlog::debug("broccoli final {}", Count(out));
+  if (spdlog::should_log(spdlog::level::debug)) spdlog::debug("broccoli final {}", Count(out));
   return out;
 }
 
