@@ -19,7 +19,7 @@ segment:
       min_plant_area_cm2: 60.0
       min_plant_points: 100
       min_track_area_cm2: 150.0
-      track_min_reappear: 0.0
+      track_min_reappear: 0.5
       track_vote: 0.0
       min_region_points: 30
       min_region_px: 20

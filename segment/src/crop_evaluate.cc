@@ -10,8 +10,11 @@
 #include <set>
 #include <sstream>
 
+#include <spdlog/spdlog.h>
+
 #include "phenopod/core/error.h"
 #include "phenopod/core/json_io.h"
+
 #include "phenopod/segment/crop_stage.h"
 
 namespace phenopod::crop {
@@ -38,7 +41,8 @@ struct Tally {
 double Pct(double a, double b) { return b > 0 ? 100.0 * a / b : 0.0; }
 
 void Score(const cv::Mat& pred, const cv::Mat& gt_labels, const cv::Mat& gt_inst, bool leaves,
-           const std::map<int, int>& best_view, const EvaluateRequest& q, double min_detection_px, Tally* t) {
+           const std::map<int, int>& best_view, const EvaluateRequest& q, double min_detection_px, Tally* t,
+           const char* method) {
   const int n = pred.rows * pred.cols;
   const uint8_t* p = pred.ptr<uint8_t>(0);
   const uint8_t* g = gt_labels.ptr<uint8_t>(0);
@@ -87,6 +91,8 @@ void Score(const cv::Mat& pred, const cv::Mat& gt_labels, const cv::Mat& gt_inst
     if (area < min_detection_px) continue;
     ++t->components;
     if (on_crop[static_cast<size_t>(c)] < 0.5 * area) {
+      spdlog::debug("{} false detection: frame {} component at ({:.0f}, {:.0f}), {} px, {:.0f} % on crop", method, t->frames,
+                    centroids.at<double>(c, 0), centroids.at<double>(c, 1), area, 100.0 * on_crop[static_cast<size_t>(c)] / area);
       ++t->false_components;
       any_false = true;
     }
@@ -165,7 +171,7 @@ Json EvaluateCrop(const EvaluateRequest& q, const CropOptions& o) {
   Tally ours, otsu;
   for (size_t k = 0; k < frames.size(); ++k) {
     const cv::Mat pred = ReadPng(cdir / (frames[k] + ".labels.png"), CV_8U);
-    Score(pred, gl[k], gi[k], leaves, best, q, o.min_detection_px, &ours);
+    Score(pred, gl[k], gi[k], leaves, best, q, o.min_detection_px, &ours, "ours");
     // Otsu on the 8-bit amplitude of the valid pixels (after the initial noise filter).
     const Frame fr = ReadFrame(q.work / "reconstruct" / "frames" / (frames[k] + ".pcd"), o);
     std::vector<uint8_t> values;
@@ -176,7 +182,7 @@ Json EvaluateCrop(const EvaluateRequest& q, const CropOptions& o) {
     cv::Mat base(fr.height, fr.width, CV_8U, cv::Scalar(0));
     for (size_t i = 0; i < fr.size(); ++i)
       if (fr.valid[i]) base.data[i] = fr.amplitude[i] > t ? 6 : 3;
-    Score(base, gl[k], gi[k], leaves, best, q, o.min_detection_px, &otsu);
+    Score(base, gl[k], gi[k], leaves, best, q, o.min_detection_px, &otsu, "otsu");
   }
   Json out = {{"crop", crop_name}, {"ours", Figures(ours, leaves)}, {"otsu", Figures(otsu, leaves)}};
 

@@ -7,6 +7,7 @@
 #include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numeric>
 #include <opencv2/imgproc.hpp>
 
@@ -143,7 +144,16 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
       const size_t node = static_cast<size_t>(base[f]) + c;
       const bool small = best[static_cast<size_t>(r)] * 1e4 < min_area_cm2;
       const bool flicker = min_reappear > 0 && seen[node] > 0 && confirmed[node] < min_reappear * seen[node];
-      if (!small && !flicker) continue;
+      if (!small && !flicker) {
+        if (spdlog::should_log(spdlog::level::trace)) {
+          double su = 0, sv = 0;
+          for (int32_t i : fc[f].comps[c].pixels) su += i % pass[f].frame->width, sv += i / pass[f].frame->width;
+          const double n = static_cast<double>(fc[f].comps[c].pixels.size());
+          spdlog::trace("track keep: frame {} component at ({:.0f}, {:.0f}) {} px {:.1f} cm2, track {} best {:.1f} cm2, seen again in {} of {} frames", f, su / n, sv / n,
+                        fc[f].comps[c].pixels.size(), fc[f].comps[c].area_m2 * 1e4, r, best[static_cast<size_t>(r)] * 1e4, confirmed[node], seen[node]);
+        }
+        continue;
+      }
       summary.flicker_components += flicker;
       ++summary.rejected_components;
       {
@@ -167,6 +177,22 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
   if (vote <= 0) return summary;
   std::vector<std::vector<uint8_t>> snapshot(nf);
   for (size_t f = 0; f < nf; ++f) snapshot[f] = pass[f].result->labels;
+  // Per frame, what a projected point is compared with, in one array (one memory access per
+  // projection instead of three): the measured depth where the pixel is valid and labelled
+  // (else NaN, which fails the depth test), and whether it is crop.
+  struct Seen {
+    float z;
+    uint8_t crop;
+  };
+  std::vector<std::vector<Seen>> seen_by(nf);
+  for (size_t f = 0; f < nf; ++f) {
+    const Frame& fr = *pass[f].frame;
+    seen_by[f].resize(fr.size());
+    for (size_t i = 0; i < fr.size(); ++i) {
+      const bool usable = fr.valid[i] && snapshot[f][i] != 0;
+      seen_by[f][i] = {usable ? fr.z[i] : std::numeric_limits<float>::quiet_NaN(), static_cast<uint8_t>(snapshot[f][i] == 6)};
+    }
+  }
   std::vector<uint8_t> views, crop_views;
   std::vector<int32_t> voters;           // the pixels that take part, in pixel order
   std::vector<Eigen::Vector4f> points;   // ... and their homogeneous camera-frame points
@@ -192,9 +218,7 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
       if (g == f) continue;
       const Frame& fg = *pass[g].frame;
       const Eigen::Matrix4f m = (pass[g].pose.inverse() * pass[f].pose).cast<float>();
-      const uint8_t* lg = snapshot[g].data();
-      const uint8_t* vg = fg.valid.data();
-      const float* zg = fg.z.data();
+      const Seen* sg = seen_by[g].data();
       const float wg = static_cast<float>(fg.width), hg = static_cast<float>(fg.height);
       for (size_t e = 0; e < voters.size(); ++e) {
         const Eigen::Vector4f q = m * points[e];
@@ -203,10 +227,11 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
         const float v = fy * q.y() / q.z() + cy;
         if (!(u >= 0 && v >= 0 && u < wg && v < hg)) continue;
         const size_t j = static_cast<size_t>(static_cast<int>(v)) * fg.width + static_cast<size_t>(static_cast<int>(u));
-        if (!vg[j] || lg[j] == 0 || !(std::abs(zg[j] - q.z()) <= tol)) continue;
+        const Seen there = sg[j];
+        if (!(std::abs(there.z - q.z()) <= tol)) continue;
         const size_t i = static_cast<size_t>(voters[e]);
         ++views[i];
-        crop_views[i] += lg[j] == 6;
+        crop_views[i] += there.crop;
       }
     }
     for (size_t i = 0; i < n; ++i) {

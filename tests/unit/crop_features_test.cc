@@ -3,6 +3,7 @@
 // filter; bad frames.
 #include <gtest/gtest.h>
 
+#include <Eigen/Eigenvalues>
 #include <cmath>
 
 #include "phenopod/segment/crop.h"
@@ -71,6 +72,51 @@ TEST(CropFeatures, WindowSearchEqualsPclRadiusSearch) {
     }
   }
   EXPECT_GT(total, f.size() * 3) << "the test frame should have neighbours";
+}
+
+TEST(CropFeatures, CurvatureOnlyWhereWantedEqualsTheFullPass) {
+  sim::Rng rng(11);
+  const Frame f = MakeFrame([&](int u, int v) { return 0.7 + 0.3 * v / kH + 0.02 * std::sin(u * 0.2) + rng.Normal(0, 0.003); });
+  CropOptions o;
+  Features full, lazy;
+  ComputeNeighbours(f, o, &full);
+  ComputeNeighbours(f, o, &lazy, false);
+  std::vector<uint8_t> wanted(f.size(), 0);
+  for (size_t i = 0; i < f.size(); i += 3) wanted[i] = 1;
+  ComputeCurvature(f, o, wanted, &lazy);
+  EXPECT_EQ(lazy.nc, full.nc);
+  EXPECT_EQ(lazy.adj, full.adj);
+  size_t defined = 0;
+  for (size_t i = 0; i < f.size(); ++i) {
+    if (!wanted[i]) {
+      ASSERT_TRUE(std::isnan(lazy.curvature[i])) << "pixel " << i;
+      continue;
+    }
+    ASSERT_EQ(std::isnan(lazy.curvature[i]), std::isnan(full.curvature[i])) << "pixel " << i;
+    if (!std::isnan(full.curvature[i])) {
+      ASSERT_EQ(lazy.curvature[i], full.curvature[i]) << "pixel " << i;  // the same computation
+      ++defined;
+    }
+  }
+  EXPECT_GT(defined, f.size() / 4);
+  // delta against an independent eigen-decomposition (Eigen's iterative solver, double) of the
+  // covariance of each point and its neighbours.
+  for (size_t i = 0; i < f.size(); i += 7) {
+    if (std::isnan(full.curvature[i])) continue;
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+    std::vector<Eigen::Vector3d> pts{{f.x[i], f.y[i], f.z[i]}};
+    for (int32_t k = full.start[i]; k < full.start[i + 1]; ++k) {
+      const size_t j = static_cast<size_t>(full.adj[static_cast<size_t>(k)]);
+      pts.emplace_back(f.x[j], f.y[j], f.z[j]);
+    }
+    for (const auto& p : pts) mean += p;
+    mean /= static_cast<double>(pts.size());
+    Eigen::Matrix3d c = Eigen::Matrix3d::Zero();
+    for (const auto& p : pts) c += (p - mean) * (p - mean).transpose();
+    c /= static_cast<double>(pts.size());
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(c);
+    ASSERT_NEAR(full.curvature[i], es.eigenvalues()(0) / c.trace(), kCurvatureTolerance) << "pixel " << i;
+  }
 }
 
 TEST(CropFeatures, CurvatureOfPlaneAndSphere) {

@@ -83,7 +83,10 @@ struct BroccoliOptions {
   // ours: a track (one object linked through frames, crop_stage.h) whose largest view is
   // smaller is weed (0: off, per-frame decisions only).
   double min_track_area_cm2 = 150;
-  double track_min_reappear = 0;          // ours: see crop_stage.h (0: off)
+  // ours, see crop_stage.h (0: off): a component linked in fewer than half of the frames that
+  // should show it again is a flicker. On broccoli that is a weed next to a plant that a later
+  // frame shows merged with the plant's component (it links to the plant's track once).
+  double track_min_reappear = 0.5;
   double track_vote = 0;                  // ours: pixel vote across views, crop_stage.h (0: off)
   void Declare(OptionSet& s);
 };
