@@ -177,22 +177,11 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
   if (vote <= 0) return summary;
   std::vector<std::vector<uint8_t>> snapshot(nf);
   for (size_t f = 0; f < nf; ++f) snapshot[f] = pass[f].result->labels;
-  // Per frame, what a projected point is compared with, in one array (one memory access per
-  // projection instead of three): the measured depth where the pixel is valid and labelled
-  // (else NaN, which fails the depth test), and whether it is crop.
-  struct Seen {
-    float z;
-    uint8_t crop;
-  };
-  std::vector<std::vector<Seen>> seen_by(nf);
-  for (size_t f = 0; f < nf; ++f) {
-    const Frame& fr = *pass[f].frame;
-    seen_by[f].resize(fr.size());
-    for (size_t i = 0; i < fr.size(); ++i) {
-      const bool usable = fr.valid[i] && snapshot[f][i] != 0;
-      seen_by[f][i] = {usable ? fr.z[i] : std::numeric_limits<float>::quiet_NaN(), static_cast<uint8_t>(snapshot[f][i] == 6)};
-    }
-  }
+  // Invalid pixels read as unlabelled (0), so one test covers both (no per-pass copy of the
+  // depths: fresh multi-megabyte arrays cost page faults).
+  for (size_t f = 0; f < nf; ++f)
+    for (size_t i = 0; i < snapshot[f].size(); ++i)
+      if (!pass[f].frame->valid[i]) snapshot[f][i] = 0;
   std::vector<uint8_t> views, crop_views;
   std::vector<int32_t> voters;           // the pixels that take part, in pixel order
   std::vector<Eigen::Vector4f> points;   // ... and their homogeneous camera-frame points
@@ -218,7 +207,8 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
       if (g == f) continue;
       const Frame& fg = *pass[g].frame;
       const Eigen::Matrix4f m = (pass[g].pose.inverse() * pass[f].pose).cast<float>();
-      const Seen* sg = seen_by[g].data();
+      const uint8_t* lg = snapshot[g].data();
+      const float* zg = fg.z.data();
       const float wg = static_cast<float>(fg.width), hg = static_cast<float>(fg.height);
       for (size_t e = 0; e < voters.size(); ++e) {
         const Eigen::Vector4f q = m * points[e];
@@ -227,11 +217,10 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
         const float v = fy * q.y() / q.z() + cy;
         if (!(u >= 0 && v >= 0 && u < wg && v < hg)) continue;
         const size_t j = static_cast<size_t>(static_cast<int>(v)) * fg.width + static_cast<size_t>(static_cast<int>(u));
-        const Seen there = sg[j];
-        if (!(std::abs(there.z - q.z()) <= tol)) continue;
+        if (lg[j] == 0 || !(std::abs(zg[j] - q.z()) <= tol)) continue;
         const size_t i = static_cast<size_t>(voters[e]);
         ++views[i];
-        crop_views[i] += there.crop;
+        crop_views[i] += lg[j] == 6;
       }
     }
     for (size_t i = 0; i < n; ++i) {
