@@ -273,6 +273,7 @@ void ComputeNeighbours(const Frame& fr, const CropOptions& o, Features* f, bool 
   // t the largest |x/z| in the image, and z_q >= z_p - r.
   const double half_fov = std::max(w, h) / 2.0 / std::max(f->focal_px, 1.0);
   const double bound = std::max(f->focal_px, 1.0) * r * std::sqrt(1 + half_fov * half_fov);
+  const float bound_f = static_cast<float>(bound);
   const float* __restrict X = fr.x.data();
   const float* __restrict Y = fr.y.data();
   const float* __restrict Z = fr.z.data();
@@ -298,7 +299,10 @@ void ComputeNeighbours(const Frame& fr, const CropOptions& o, Features* f, bool 
       if (fwd.size() < k + max_candidates + 4) fwd.resize(2 * (k + max_candidates + 4));
       int32_t* __restrict out = fwd.data();
       const float px = X[i], py = Y[i], pz = Z[i];
-      const int win = std::min(max_window, static_cast<int>(std::ceil(bound / std::max(1e-3, static_cast<double>(pz - r)))));
+      // ceil(bound / (z - r)), or one more (a larger window finds the same neighbours): the
+      // truncation instead of std::ceil, a library call per point without SSE4.1.
+      const float zr = pz - r;
+      const int win = zr > 1e-3f ? std::min(max_window, static_cast<int>(bound_f / zr) + 1) : max_window;
       const size_t first = k;
       const __m128 vx = _mm_set1_ps(px), vy = _mm_set1_ps(py), vz = _mm_set1_ps(pz), vr2 = _mm_set1_ps(r2);
       for (int dv = 0; dv <= win && v + dv < h; ++dv) {
@@ -308,12 +312,15 @@ void ComputeNeighbours(const Frame& fr, const CropOptions& o, Features* f, bool 
         // Four candidates at a time (SSE2, the x86-64 baseline): the same float arithmetic as
         // the scalar loop below, the kept ones packed by a lane table. Measured faster than
         // the scalar loop, which the compiler does not vectorise (the packing).
-        for (; uu + 3 <= u1 && row + uu + 4 <= n; uu += 4) {
+        // The last group of a row may reach past its end into the next row: those lanes are
+        // masked off.
+        for (; uu <= u1 && row + uu + 4 <= n; uu += 4) {
           const size_t j = row + uu;
           const __m128 dx = _mm_sub_ps(_mm_loadu_ps(X + j), vx), dy = _mm_sub_ps(_mm_loadu_ps(Y + j), vy),
                        dz = _mm_sub_ps(_mm_loadu_ps(Z + j), vz);
           const __m128 d2 = _mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, dx), _mm_mul_ps(dy, dy)), _mm_mul_ps(dz, dz));
-          const int mask = _mm_movemask_ps(_mm_cmple_ps(d2, vr2));  // NaN (invalid) fails
+          const int lanes = std::min(4, u1 - uu + 1);
+          const int mask = _mm_movemask_ps(_mm_cmple_ps(d2, vr2)) & ((1 << lanes) - 1);  // NaN (invalid) fails
           _mm_storeu_si128(reinterpret_cast<__m128i*>(out + k),
                            _mm_add_epi32(_mm_set1_epi32(static_cast<int32_t>(j)), _mm_load_si128(reinterpret_cast<const __m128i*>(kLanes[mask]))));
           k += kLaneCount[mask];

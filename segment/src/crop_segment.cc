@@ -115,32 +115,41 @@ void Grow3d(const Features& f, int rounds, Mask* m, Allowed allowed) {
   }
 }
 
-// Removes 3-D regions (10 mm connectivity) of `m` with fewer than `min_points` points.
+// Removes 3-D regions (10 mm connectivity) of `m` with fewer than `min_points` points. A search
+// stops as soon as its region is proven large enough (min_points found, or a point already
+// known to be in a large region reached), so a large region is not walked whole.
 void FilterRegions3d(const Features& f, int min_points, Mask* m) {
   if (min_points <= 1) return;  // every region has a point
   const size_t n = m->size();
-  thread_local std::vector<uint8_t> seen;
+  thread_local std::vector<uint8_t> state;  // 0 unknown, 1 in a large region, 2 being searched
   thread_local std::vector<int32_t> stack, members;
-  seen.assign(n, 0);
+  state.assign(n, 0);
   for (size_t s = 0; s < n; ++s) {
-    if (!(*m)[s] || seen[s]) continue;
-    members.clear();
+    if (!(*m)[s] || state[s]) continue;
+    members.assign(1, static_cast<int32_t>(s));
     stack.assign(1, static_cast<int32_t>(s));
-    seen[s] = 1;
-    while (!stack.empty()) {
+    state[s] = 2;
+    bool large = false;
+    while (!stack.empty() && !large) {
       const int32_t p = stack.back();
       stack.pop_back();
-      members.push_back(p);
       for (int32_t k = f.start[static_cast<size_t>(p)]; k < f.start[static_cast<size_t>(p) + 1]; ++k) {
-        const int32_t q = f.adj[static_cast<size_t>(k)];
-        if ((*m)[static_cast<size_t>(q)] && !seen[static_cast<size_t>(q)]) {
-          seen[static_cast<size_t>(q)] = 1;
-          stack.push_back(q);
+        const size_t q = static_cast<size_t>(f.adj[static_cast<size_t>(k)]);
+        if (!(*m)[q] || state[q] == 2) continue;
+        if (state[q] == 1) {
+          large = true;
+          break;
         }
+        state[q] = 2;
+        members.push_back(static_cast<int32_t>(q));
+        stack.push_back(static_cast<int32_t>(q));
       }
+      if (static_cast<int>(members.size()) >= min_points) large = true;
     }
-    if (static_cast<int>(members.size()) < min_points)
-      for (int32_t p : members) (*m)[static_cast<size_t>(p)] = 0;
+    for (int32_t p : members) {
+      state[static_cast<size_t>(p)] = 1;  // large, or removed (no longer in m)
+      if (!large) (*m)[static_cast<size_t>(p)] = 0;
+    }
   }
 }
 
