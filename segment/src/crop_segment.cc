@@ -238,15 +238,23 @@ Mask SegmentBroccoli(const Frame& fr, const Features& f, const std::vector<float
   for (int u = 0; u < w; ++u) seed(u, 0), seed(u, h - 1);
   for (int v = 0; v < h; ++v) seed(0, v), seed(w - 1, v);
   const float dam = static_cast<float>(o.dam_mm);
+  // Dry land the water never enters: S14 unless the paper's flood_into_core.
+  Mask blocked(s15.size(), 0);
+  if (!o.flood_into_core) blocked = s14;
   while (head < tail) {
     const int32_t p = queue[head++];
-    const int u = p % w, v = p / w;
-    const int nu[4] = {u - 1, u + 1, u, u}, nv[4] = {v, v, v - 1, v + 1};
-    for (int k = 0; k < 4; ++k) {
-      if (nu[k] < 0 || nv[k] < 0 || nu[k] >= w || nv[k] >= h) continue;
-      const size_t q = static_cast<size_t>(nv[k]) * w + nu[k];
-      if (wet[q] || (!o.flood_into_core && s14[q])) continue;
-      const float lp = level[static_cast<size_t>(p)];
+    const int v = p / w, u = p - v * w;
+    const float lp = level[static_cast<size_t>(p)];
+    // The 4-neighbours inside the frame, in the order left, right, up, down.
+    int32_t nq[4];
+    int count = 0;
+    if (u > 0) nq[count++] = p - 1;
+    if (u + 1 < w) nq[count++] = p + 1;
+    if (v > 0) nq[count++] = p - w;
+    if (v + 1 < h) nq[count++] = p + w;
+    for (int k = 0; k < count; ++k) {
+      const size_t q = static_cast<size_t>(nq[k]);
+      if (wet[q] | blocked[q]) continue;
       if (fr.valid[q]) {
         if (!(height_mm[q] <= lp + dam)) continue;
         level[q] = height_mm[q];
