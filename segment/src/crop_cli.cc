@@ -99,7 +99,7 @@ int Bench(const fs::path& work, const std::string& crop_arg, int repeat, bool ba
   row("further noise filter (3-D regions)", &StepTimes::noise);
   row("Sobel G_z, G_I", &StepTimes::gradients);
   row("API per column", &StepTimes::api);
-  row("curvature where a rule needs it", &StepTimes::curvature);
+  row("heights; delta where a rule needs it", &StepTimes::curvature);
   row("S1/S2 and crop steps", &StepTimes::segment);
   row("total (frame in memory)", &StepTimes::total);
   std::printf("  %-34s %10.3f\n", "across frames (ours, per frame)", track_ms);

@@ -169,6 +169,8 @@ void ComputeApi(const Frame& frame, Features* features);
 
 // Per-step times of one frame, milliseconds.
 struct StepTimes {
+  // curvature: heights above ground, the crop candidates and delta where a rule needs it (ours;
+  // the PCL baseline computes delta with the neighbours).
   double read = 0, neighbours = 0, noise = 0, gradients = 0, api = 0, curvature = 0, segment = 0, total = 0;
 };
 
