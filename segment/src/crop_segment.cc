@@ -4,7 +4,6 @@
 #include <ctime>
 #include <cmath>
 #include <algorithm>
-#include <deque>
 #include <limits>
 #include <opencv2/imgproc.hpp>
 
@@ -19,8 +18,12 @@ using Mask = std::vector<uint8_t>;
 
 size_t Count(const Mask& m) { return static_cast<size_t>(std::count(m.begin(), m.end(), 1)); }
 
+bool PassesBesidesCurvature(const Thresholds& t, const Features& f, size_t i) {
+  return f.gz[i] <= t.max_gz && f.gi[i] <= t.max_gi && f.nc[i] >= t.min_nc && f.api[i] >= t.min_api;
+}
+
 bool Passes(const Thresholds& t, const Features& f, size_t i) {
-  if (!(f.gz[i] <= t.max_gz) || !(f.gi[i] <= t.max_gi) || f.nc[i] < t.min_nc || !(f.api[i] >= t.min_api)) return false;
+  if (!PassesBesidesCurvature(t, f, i)) return false;
   // A curvature rule needs a defined delta (the paper: points without enough neighbours have
   // no valid curvature); 1.0 means no rule.
   if (t.max_curvature < 1.0 && !(f.curvature[i] <= t.max_curvature)) return false;
@@ -57,17 +60,36 @@ void FilterRegions2d(const Frame& fr, const Features& f, int min_px, double max_
 void FilterRegionsMedian(const Frame& fr, const Features& f, double max_gi, double max_gz, Mask* m) {
   cv::Mat labels;
   const int count = cv::connectedComponents(AsMat(fr, *m), labels, 8, CV_32S);
-  std::vector<std::vector<float>> gi(static_cast<size_t>(count)), gz(static_cast<size_t>(count));
+  if (count <= 1) return;
   const int32_t* lab = labels.ptr<int32_t>(0);
-  for (size_t i = 0; i < m->size(); ++i)
-    if (lab[i] > 0) gi[static_cast<size_t>(lab[i])].push_back(f.gi[i]), gz[static_cast<size_t>(lab[i])].push_back(f.gz[i]);
-  auto median = [](std::vector<float>& v) {
-    std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
-    return v[v.size() / 2];
+  // The gradients of each region in one array, grouped by region (a counting sort).
+  thread_local std::vector<int32_t> offset;
+  thread_local std::vector<float> gi, gz;
+  offset.assign(static_cast<size_t>(count) + 1, 0);
+  for (size_t i = 0; i < m->size(); ++i) ++offset[static_cast<size_t>(lab[i]) + 1];
+  offset[1] = 0;  // the background is not gathered
+  for (size_t c = 1; c <= static_cast<size_t>(count); ++c) offset[c] += offset[c - 1];
+  gi.resize(static_cast<size_t>(offset[static_cast<size_t>(count)]));
+  gz.resize(gi.size());
+  {
+    std::vector<int32_t> fill(offset.begin(), offset.end() - 1);
+    for (size_t i = 0; i < m->size(); ++i)
+      if (lab[i] > 0) {
+        const size_t k = static_cast<size_t>(fill[static_cast<size_t>(lab[i])]++);
+        gi[k] = f.gi[i];
+        gz[k] = f.gz[i];
+      }
+  }
+  auto median = [](std::vector<float>& v, int32_t a, int32_t b) {
+    const auto first = v.begin() + a, mid = first + (b - a) / 2;
+    std::nth_element(first, mid, v.begin() + b);
+    return *mid;
   };
   std::vector<uint8_t> keep(static_cast<size_t>(count), 1);
-  for (size_t c = 1; c < static_cast<size_t>(count); ++c)
-    keep[c] = !((max_gi > 0 && median(gi[c]) > max_gi) || (max_gz > 0 && median(gz[c]) > max_gz));
+  for (size_t c = 1; c < static_cast<size_t>(count); ++c) {
+    const int32_t a = offset[c], b = offset[c + 1];
+    keep[c] = !((max_gi > 0 && median(gi, a, b) > max_gi) || (max_gz > 0 && median(gz, a, b) > max_gz));
+  }
   for (size_t i = 0; i < m->size(); ++i)
     if ((*m)[i]) (*m)[i] = keep[static_cast<size_t>(lab[i])];
 }
@@ -76,7 +98,8 @@ void FilterRegionsMedian(const Frame& fr, const Features& f, double max_gi, doub
 // (rounds < 0) or for `rounds` rounds.
 template <class Allowed>
 void Grow3d(const Features& f, int rounds, Mask* m, Allowed allowed) {
-  std::vector<int32_t> front, next;
+  thread_local std::vector<int32_t> front, next;
+  front.clear();
   for (size_t i = 0; i < m->size(); ++i)
     if ((*m)[i]) front.push_back(static_cast<int32_t>(i));
   for (int round = 0; (rounds < 0 || round < rounds) && !front.empty(); ++round) {
@@ -92,30 +115,41 @@ void Grow3d(const Features& f, int rounds, Mask* m, Allowed allowed) {
   }
 }
 
-// Removes 3-D regions (10 mm connectivity) of `m` with fewer than `min_points` points.
+// Removes 3-D regions (10 mm connectivity) of `m` with fewer than `min_points` points. A search
+// stops as soon as its region is proven large enough (min_points found, or a point already
+// known to be in a large region reached), so a large region is not walked whole.
 void FilterRegions3d(const Features& f, int min_points, Mask* m) {
+  if (min_points <= 1) return;  // every region has a point
   const size_t n = m->size();
-  std::vector<uint8_t> seen(n, 0);
-  std::vector<int32_t> stack, members;
+  thread_local std::vector<uint8_t> state;  // 0 unknown, 1 in a large region, 2 being searched
+  thread_local std::vector<int32_t> stack, members;
+  state.assign(n, 0);
   for (size_t s = 0; s < n; ++s) {
-    if (!(*m)[s] || seen[s]) continue;
-    members.clear();
+    if (!(*m)[s] || state[s]) continue;
+    members.assign(1, static_cast<int32_t>(s));
     stack.assign(1, static_cast<int32_t>(s));
-    seen[s] = 1;
-    while (!stack.empty()) {
+    state[s] = 2;
+    bool large = false;
+    while (!stack.empty() && !large) {
       const int32_t p = stack.back();
       stack.pop_back();
-      members.push_back(p);
       for (int32_t k = f.start[static_cast<size_t>(p)]; k < f.start[static_cast<size_t>(p) + 1]; ++k) {
-        const int32_t q = f.adj[static_cast<size_t>(k)];
-        if ((*m)[static_cast<size_t>(q)] && !seen[static_cast<size_t>(q)]) {
-          seen[static_cast<size_t>(q)] = 1;
-          stack.push_back(q);
+        const size_t q = static_cast<size_t>(f.adj[static_cast<size_t>(k)]);
+        if (!(*m)[q] || state[q] == 2) continue;
+        if (state[q] == 1) {
+          large = true;
+          break;
         }
+        state[q] = 2;
+        members.push_back(static_cast<int32_t>(q));
+        stack.push_back(static_cast<int32_t>(q));
       }
+      if (static_cast<int>(members.size()) >= min_points) large = true;
     }
-    if (static_cast<int>(members.size()) < min_points)
-      for (int32_t p : members) (*m)[static_cast<size_t>(p)] = 0;
+    for (int32_t p : members) {
+      state[static_cast<size_t>(p)] = 1;  // large, or removed (no longer in m)
+      if (!large) (*m)[static_cast<size_t>(p)] = 0;
+    }
   }
 }
 
@@ -150,7 +184,7 @@ Mask SegmentBroccoli(const Frame& fr, const Features& f, const std::vector<float
   const int w = fr.width, h = fr.height;
   // Step 1: S1 and S2 (Eqs. 7-8).
   Mask s1 = Threshold(fr, f, o.s1), s2 = Threshold(fr, f, o.s2);
-  spdlog::debug("broccoli S1 {} S2 {}", Count(s1), Count(s2));
+  if (spdlog::should_log(spdlog::level::debug)) spdlog::debug("broccoli S1 {} S2 {}", Count(s1), Count(s2));
   // Step 2: opening with a square element, then 2-D regions under min_region_px removed: S12.
   {
     cv::Mat m = AsMat(fr, s1);
@@ -160,26 +194,29 @@ Mask SegmentBroccoli(const Frame& fr, const Features& f, const std::vector<float
   // Step 3: grow in 3-D into S2 until nothing is added; 3-D regions under 30 points removed: S13.
   Grow3d(f, -1, &s1, [&](int32_t, int32_t q) { return s2[static_cast<size_t>(q)] != 0; });
   FilterRegions3d(f, o.min_region_points, &s1);
-  spdlog::debug("broccoli S13 {}", Count(s1));
+  if (spdlog::should_log(spdlog::level::debug)) spdlog::debug("broccoli S13 {}", Count(s1));
   // Step 4: any valid point within 10 mm of the foreground, twice: S14.
   Grow3d(f, o.expand_iterations, &s1, [&](int32_t, int32_t q) { return fr.valid[static_cast<size_t>(q)] != 0; });
   const Mask s14 = s1;
   // Step 5: 3x3 dilation restricted to API > dilation_min_api, five times: S15.
   Mask s15 = s1;
   {
-    Mask grown(s15.size());
+    Mask grown(s15.size()), allowed(s15.size());
+    for (size_t i = 0; i < s15.size(); ++i) allowed[i] = fr.valid[i] && f.api[i] > o.dilation_min_api;
+    const cv::Mat element = cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3));
     for (int it = 0; it < o.dilation_iterations; ++it) {
       cv::Mat src = AsMat(fr, s15), dst(h, w, CV_8U, grown.data());
-      cv::dilate(src, dst, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3)));
-      for (size_t i = 0; i < s15.size(); ++i)
-        s15[i] = s15[i] || (grown[i] && fr.valid[i] && f.api[i] > o.dilation_min_api);
+      cv::dilate(src, dst, element);
+      for (size_t i = 0; i < s15.size(); ++i) s15[i] = static_cast<uint8_t>(s15[i] | (grown[i] & allowed[i]));
     }
   }
   // Step 6: flood from the border background of S14; water moves to a 4-neighbour whose height
   // is at most dam_mm above the pixel it is on. Invalid pixels pass water on at its level.
   std::vector<float> level(s15.size(), std::numeric_limits<float>::quiet_NaN());
   std::vector<uint8_t> wet(s15.size(), 0);
-  std::deque<int32_t> queue;
+  // A FIFO over one array: every pixel enters at most once.
+  std::vector<int32_t> queue(s15.size());
+  size_t head = 0, tail = 0;
   // An invalid seed holds water at ground level: the frame's 5th-percentile height.
   float ground = 0;
   {
@@ -196,21 +233,28 @@ Mask SegmentBroccoli(const Frame& fr, const Features& f, const std::vector<float
     if (s14[i] || wet[i]) return;
     wet[i] = 1;
     level[i] = fr.valid[i] ? height_mm[i] : ground;
-    queue.push_back(static_cast<int32_t>(i));
+    queue[tail++] = static_cast<int32_t>(i);
   };
   for (int u = 0; u < w; ++u) seed(u, 0), seed(u, h - 1);
   for (int v = 0; v < h; ++v) seed(0, v), seed(w - 1, v);
   const float dam = static_cast<float>(o.dam_mm);
-  while (!queue.empty()) {
-    const int32_t p = queue.front();
-    queue.pop_front();
-    const int u = p % w, v = p / w;
-    const int nu[4] = {u - 1, u + 1, u, u}, nv[4] = {v, v, v - 1, v + 1};
-    for (int k = 0; k < 4; ++k) {
-      if (nu[k] < 0 || nv[k] < 0 || nu[k] >= w || nv[k] >= h) continue;
-      const size_t q = static_cast<size_t>(nv[k]) * w + nu[k];
-      if (wet[q] || (!o.flood_into_core && s14[q])) continue;
-      const float lp = level[static_cast<size_t>(p)];
+  // Dry land the water never enters: S14 unless the paper's flood_into_core.
+  Mask blocked(s15.size(), 0);
+  if (!o.flood_into_core) blocked = s14;
+  while (head < tail) {
+    const int32_t p = queue[head++];
+    const int v = p / w, u = p - v * w;
+    const float lp = level[static_cast<size_t>(p)];
+    // The 4-neighbours inside the frame, in the order left, right, up, down.
+    int32_t nq[4];
+    int count = 0;
+    if (u > 0) nq[count++] = p - 1;
+    if (u + 1 < w) nq[count++] = p + 1;
+    if (v > 0) nq[count++] = p - w;
+    if (v + 1 < h) nq[count++] = p + w;
+    for (int k = 0; k < count; ++k) {
+      const size_t q = static_cast<size_t>(nq[k]);
+      if (wet[q] | blocked[q]) continue;
       if (fr.valid[q]) {
         if (!(height_mm[q] <= lp + dam)) continue;
         level[q] = height_mm[q];
@@ -218,14 +262,14 @@ Mask SegmentBroccoli(const Frame& fr, const Features& f, const std::vector<float
         level[q] = lp;
       }
       wet[q] = 1;
-      queue.push_back(static_cast<int32_t>(q));
+      queue[tail++] = static_cast<int32_t>(q);
     }
   }
   Mask out(s15.size(), 0);
   for (size_t i = 0; i < out.size(); ++i) out[i] = s15[i] && !wet[i] && fr.valid[i];
-  spdlog::debug("broccoli S14 {} S15 {} dry {}", Count(s14), Count(s15), Count(out));
+  if (spdlog::should_log(spdlog::level::debug)) spdlog::debug("broccoli S14 {} S15 {} dry {}", Count(s14), Count(s15), Count(out));
   FilterRegions3d(f, o.min_plant_points, &out);
-  spdlog::debug("broccoli final {}", Count(out));
+  if (spdlog::should_log(spdlog::level::debug)) spdlog::debug("broccoli final {}", Count(out));
   return out;
 }
 
@@ -246,8 +290,10 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
   // buffers avoids the page faults of fresh multi-megabyte allocations per frame.
   thread_local Features f;
   const auto t0 = Clock::now();
+  // Ours: delta is computed after the other features, only where a curvature rule is reached
+  // (ComputeCurvature); the PCL baseline computes it everywhere, as the paper's step 2.
   if (pcl_baseline) ComputeNeighboursPcl(fr, o, &f);
-  else ComputeNeighbours(fr, o, &f);
+  else ComputeNeighbours(fr, o, &f, false);
   const auto t1 = Clock::now();
   RemoveSparseRegions(o, f, &fr);
   const auto t2 = Clock::now();
@@ -257,7 +303,8 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
   const auto t4 = Clock::now();
   const size_t n = fr.size();
   r.height_m.assign(n, std::numeric_limits<float>::quiet_NaN());
-  std::vector<float> height_mm(n, 0.0f);
+  thread_local std::vector<float> height_mm;
+  height_mm.assign(n, 0.0f);
   const Eigen::Matrix4f m = world_from_camera.cast<float>();
   for (size_t i = 0; i < n; ++i) {
     if (!fr.valid[i]) continue;
@@ -266,13 +313,26 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
     height_mm[i] = z * 1000.0f;
   }
   // Ours, not the paper's: a crop pixel stands above the soil. Points lower than
-  // min_crop_height_m take no part in S1/S2 or any growing step (0 = the paper).
-  Frame candidates = fr;
+  // min_crop_height_m take no part in S1/S2 or any growing step (0 = the paper). The frame's
+  // own mask is narrowed for the crop steps and restored for the labels (no frame copy).
+  const std::vector<uint8_t> all_valid = fr.valid;
   if (o.min_crop_height_m > 0)
     for (size_t i = 0; i < n; ++i)
-      if (candidates.valid[i] && r.height_m[i] < o.min_crop_height_m) candidates.valid[i] = 0;
-  const std::vector<uint8_t> mask = crop == Crop::kBroccoli ? SegmentBroccoli(candidates, f, height_mm, o.broccoli)
-                                                            : SegmentGreenBean(candidates, f, o.greenbean);
+      if (fr.valid[i] && r.height_m[i] < o.min_crop_height_m) fr.valid[i] = 0;
+  const Thresholds* sets[2] = {crop == Crop::kBroccoli ? &o.broccoli.s1 : &o.greenbean.s1,
+                               crop == Crop::kBroccoli ? &o.broccoli.s2 : &o.greenbean.s2};
+  if (!pcl_baseline && (sets[0]->max_curvature < 1.0 || sets[1]->max_curvature < 1.0)) {
+    thread_local std::vector<uint8_t> wanted;
+    wanted.assign(n, 0);
+    for (size_t i = 0; i < n; ++i)
+      for (const Thresholds* t : sets)
+        if (fr.valid[i] && t->max_curvature < 1.0 && PassesBesidesCurvature(*t, f, i)) wanted[i] = 1;
+    ComputeCurvature(fr, o, wanted, &f);
+  }
+  const auto t4c = Clock::now();
+  const std::vector<uint8_t> mask = crop == Crop::kBroccoli ? SegmentBroccoli(fr, f, height_mm, o.broccoli)
+                                                            : SegmentGreenBean(fr, f, o.greenbean);
+  fr.valid = all_valid;
   std::vector<uint8_t> crop_mask = mask;
   if (crop == Crop::kBroccoli && o.broccoli.min_plant_area_cm2 > 0) {
     // Ours, not the paper's: a broccoli plant is big; a crop component whose top-view area is
@@ -308,7 +368,8 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
   r.times.noise = ms(t1, t2);
   r.times.gradients = ms(t2, t3);
   r.times.api = ms(t3, t4);
-  r.times.segment = ms(t4, t5);
+  r.times.curvature = ms(t4, t4c);
+  r.times.segment = ms(t4c, t5);
   r.times.total = ms(t0, t5);
   return r;
 }
