@@ -70,14 +70,17 @@ void StemWidthOptions::Declare(OptionSet& s) {
   s.Add("sensors.encoder_max_gap_s", &encoder_max_gap_s, "a frame this far from an encoder reading has no speed", GreaterThan(0.0));
   s.Add("sensors.lidar_max_gap_s", &lidar_max_gap_s, "a frame this far from a LIDAR scan has no distance", GreaterThan(0.0));
   s.Add("max_depth_disagreement", &max_depth_disagreement, "flow and LIDAR depths must agree within this fraction", GreaterThan(0.0));
+  s.Add("frame_flow_check", &frame_flow_check, "also reject single detections by their own Farneback depth (always with flow.from_track off)");
   s.Add("track.max_depth_disagreement", &track_max_depth_disagreement, "a track's depth from its motion must agree with LIDAR within this fraction", GreaterThan(0.0));
   s.Add("track.gate_px", &track_gate_px, "largest jump from a track's predicted position", GreaterThan(0.0));
   s.Add("track.max_missed", &track_max_missed, "frames a track may go unseen", AtLeast(0));
   s.Add("track.merge_m", &track_merge_m, "tracks this close along the row, never seen in the same frame, are one stem (0 = off)", AtLeast(0.0));
+  s.Add("track.min_spacing_m", &min_spacing_m, "of two stems closer than this along the row, the one seen in fewer frames is dropped (0 = off)", AtLeast(0.0));
   s.Add("track.max_width_change", &track_max_width_change, "a detection whose width differs from a track's median by more than this fraction is not that track's (0 = off)", AtLeast(0.0));
   s.Add("position.from_flow", &position_from_flow, "correct the encoder's travel by the tracked stems' motion for positions along the row");
   s.Add("track.min_frames", &min_track_frames, "frames a track needs to count as a stem", AtLeast(1));
   s.Add("track.trim_fraction", &trim_fraction, "fraction trimmed from each end for a stem's robust mean", InRange(0.0, 0.45));
+  s.Add("debug.tracks", &debug_tracks, "also write debug_tracks.csv (each track's fate) and debug_stems.csv (stem of each track group)");
   s.Add("histogram_bin_mm", &histogram_bin_mm, "bin width of the per-plot histogram", GreaterThan(0.0));
 }
 
@@ -419,6 +422,7 @@ struct Track {
   std::vector<double> frames, us, metres_per_frame, k;  // for the track-slope V_X
   std::vector<double> wp;                                // pixel widths, for the width gate
   std::vector<double> distance;                          // depth of the stem's axis per frame (LIDAR)
+  std::vector<int> members;                              // ids of the tracks merged into this one
 };
 
 // Where a track's stem should be in frame n: the line through its last few centres (a single
@@ -489,21 +493,25 @@ int MergeTracks(std::vector<Track>* tracks, double merge_m) {
                             {&a.frames, &b.frames}, {&a.us, &b.us}, {&a.metres_per_frame, &b.metres_per_frame},
                             {&a.k, &b.k}, {&a.wp, &b.wp}, {&a.distance, &b.distance}})
       dst->insert(dst->end(), src->begin(), src->end());
+    a.members.insert(a.members.end(), b.members.begin(), b.members.end());
     tracks->erase(tracks->begin() + static_cast<long>(bj));
     ++merges;
   }
 }
 
-// The camera's travel along the row per frame, from the encoder corrected by the stems' own
-// motion. Wheel slip (a reading 5-15 % high now and then) shifts every later position by
-// centimetres, more than stems' spacing allows for matching them; a tracked stem moving at
-// `slope` px per frame at depth D says the camera moved slope D / f per frame. Each track gives
-// the encoder's scale over its frames; a frame takes the median scale of the tracks that span
-// it (the nearest track's where none does).
+// The camera's travel along the row per frame: the encoder's, scaled by the stems' own motion.
+// A tracked stem moving at `slope` px per frame at depth D says the camera moved slope D / f per
+// frame; each track gives the encoder's scale over its frames. Wheel slip biases the encoder
+// (here +1 %: 3 cm over a 3 m plot, half a stem spacing), and a stem's depth is the LIDAR row
+// line's, which is off by the stem's own offset from the line (8 mm, ~3 %): so one scale, the
+// median over all tracks. (Each frame taking the median of the tracks spanning it, the first
+// version, put those 3 % per-track errors into the positions as a +-1.5 cm wander; measured
+// against the true camera path after an affine fit, rms 0.8-1.05 cm against the encoder's
+// 0.3-0.4 cm on the tuning plots.)
 std::vector<double> VisualTravel(const std::vector<Track>& tracks, const std::vector<double>& travel, double fx,
                                  const StemWidthOptions& o) {
   const size_t n = travel.size();
-  std::vector<std::vector<double>> scales(n);
+  std::vector<double> scales;
   for (const Track& t : tracks) {
     if (static_cast<int>(t.frames.size()) < o.min_track_frames) continue;
     const double slope = TrackSlope(t);
@@ -519,32 +527,17 @@ std::vector<double> VisualTravel(const std::vector<Track>& tracks, const std::ve
     if (!(encoder > 0)) continue;
     const double scale = visual / encoder;
     if (std::abs(scale - 1) > o.track_max_depth_disagreement) continue;  // not a stem of this row
-    for (size_t f = static_cast<size_t>(first) + 1; f <= static_cast<size_t>(last) && f < n; ++f)
-      scales[f].push_back(scale);
+    scales.push_back(scale);
   }
-  std::vector<double> scale(n, std::nan(""));
-  for (size_t f = 0; f < n; ++f)
-    if (!scales[f].empty()) scale[f] = Median(scales[f]);
-  // Frames no track spans: the nearest spanned frame's scale, 1 where there is none at all.
-  std::vector<double> filled = scale;
-  double carry = std::nan("");
-  for (size_t f = 0; f < n; ++f) {
-    if (!std::isnan(scale[f])) carry = scale[f];
-    else filled[f] = carry;
-  }
-  carry = std::nan("");
-  for (size_t f = n; f-- > 0;) {
-    if (!std::isnan(scale[f])) carry = scale[f];
-    else if (!std::isnan(carry) && std::isnan(filled[f])) filled[f] = carry;
-  }
+  const double scale = scales.empty() ? 1.0 : Median(scales);
   std::vector<double> x(n, 0.0);
-  for (size_t f = 0; f < n; ++f)
-    x[f] = (f ? x[f - 1] : 0.0) + travel[f] * (std::isnan(filled[f]) ? 1.0 : filled[f]);
+  for (size_t f = 0; f < n; ++f) x[f] = (f ? x[f - 1] : 0.0) + travel[f] * scale;
   return x;
 }
 
 struct Stem {
   int id = 0;
+  int track = 0;  // the (merged) track it came from
   double x_m = 0;
   int frames = 0;
   double flow_mm = 0, lidar_mm = 0;
@@ -614,6 +607,8 @@ void RunStemWidth(const StemWidthRequest& request) {
   frames_csv += ",wp_mean_px,u_px,flow_vx_px,speed_mps,distance_m,width_flow_mm,width_lidar_mm\n";
   std::vector<Stem> stems;
   std::map<std::string, int> counts;
+  std::string tracks_csv = "track,group,fate\n";  // debug.tracks: every track's fate
+  std::string travel_csv = "frame,encoder_x_m,camera_x_m\n";
   int frames_total = 0, next_track = 1;
   double process_seconds = 0, decode_seconds = 0, process_cpu_seconds = 0;
 
@@ -632,9 +627,14 @@ void RunStemWidth(const StemWidthRequest& request) {
     std::vector<Track> closed;
     std::vector<double> camera_x;  // visually corrected camera travel per frame (position.from_flow)
     auto close_track = [&](const Track& t) { closed.push_back(t); };
+    auto fate = [&](const Track& t, const std::string& what) {
+      if (!o.debug_tracks) return;
+      for (const int m : t.members) tracks_csv += std::to_string(m) + "," + std::to_string(t.id) + "," + what + "\n";
+    };
     auto make_stem = [&](const Track& t) {
       if (static_cast<int>(t.flow_mm.size()) < o.min_track_frames) {
         ++counts["short_tracks"];
+        fate(t, "short");
         return;
       }
       Stem s;
@@ -650,6 +650,7 @@ void RunStemWidth(const StemWidthRequest& request) {
         for (size_t i = 0; i < t.k.size(); ++i) ratio.push_back(t.metres_per_frame[i] / slope * fx / t.distance[i]);
         if (std::abs(Median(ratio) - 1) > o.track_max_depth_disagreement) {
           ++counts["rejected_track_depth"];
+          fate(t, "track_depth");
           return;
         }
         std::vector<double> widths;
@@ -665,6 +666,8 @@ void RunStemWidth(const StemWidthRequest& request) {
       } else {
         s.x_m = TrimmedMean(t.x_m, o.trim_fraction);
       }
+      s.track = t.id;
+      fate(t, "stem");
       stems.push_back(s);
     };
     int n = 0;
@@ -784,21 +787,31 @@ void RunStemWidth(const StemWidthRequest& request) {
         // Depth of the stem's axis: the sensors see its near surface, half a width closer.
         const double surface = o.correct_surface_depth ? 1.0 / (1.0 - 0.5 * k) : 1.0;
         const double depth_flow = (*speed / cap.fps) / vx * fx;
+        // Pixel velocity the encoder and LIDAR predict for a stem of this row.
+        const double expected_vx = (*speed / cap.fps) * fx / (distance * surface);
         std::string why;
-        if (!(vx > o.min_flow_px)) why = "no_flow";
-        else if (std::abs(depth_flow - distance) > o.max_depth_disagreement * distance) why = "other_row";
+        // Per-frame Farneback on a wide smooth stem reads as little as half its motion (its
+        // interior has no texture), which put 30 mm stems "at another depth" in every frame and
+        // lost them (and biased the plot mean low). With flow.from_track the track's slope,
+        // which is right on them, makes this check once per track.
+        if (o.frame_flow_check || !o.flow_from_track) {
+          if (!(vx > o.min_flow_px)) why = "no_flow";
+          else if (std::abs(depth_flow - distance) > o.max_depth_disagreement * distance) why = "other_row";
+        }
         // The flow of the hull is the axis's (its median sits mid-stem), so no surface term here.
         const double w_flow = why.empty() ? 1000 * k * depth_flow : std::nan("");
         const double w_lidar = why.empty() ? 1000 * k * distance * surface : std::nan("");
         int track = 0;
         if (why.empty()) {
           if (assigned[d] < 0) {
-            active.push_back(Track{next_track++, u, vx, n, {}, {}, {}, {}, {}, {}, {}, {}, {}});
+            const double v0 = o.flow_from_track ? expected_vx : vx;
+            active.push_back(Track{next_track, u, v0, n, {}, {}, {}, {}, {}, {}, {}, {}, {}, {next_track}});
+            ++next_track;
             used.push_back(true);
             assigned[d] = static_cast<int>(active.size()) - 1;
           }
           Track& tr = active[static_cast<size_t>(assigned[d])];
-          tr.velocity = vx;
+          tr.velocity = o.flow_from_track ? expected_vx : vx;
           tr.u = u;
           tr.last_frame = n;
           tr.flow_mm.push_back(w_flow);
@@ -836,7 +849,30 @@ void RunStemWidth(const StemWidthRequest& request) {
     for (const Track& t : active) close_track(t);
     counts["merged_tracks"] += MergeTracks(&closed, o.track_merge_m);
     if (o.position_from_flow) camera_x = VisualTravel(closed, travel, fx, o);
+    if (o.debug_tracks) {
+      double x = 0;
+      for (size_t f = 0; f < travel.size(); ++f) {
+        x += travel[f];
+        travel_csv += std::to_string(f) + "," + Num(x, 5) + "," + (camera_x.empty() ? "" : Num(camera_x[f], 5)) + "\n";
+      }
+    }
+    const size_t first_stem = stems.size();
     for (const Track& t : closed) make_stem(t);
+    if (o.min_spacing_m > 0) {
+      // Two stems of one row stand apart: two tracks whose positions along the row are closer
+      // than that and that were seen at the same time (else merging joined them) are one stem
+      // seen twice (two pieces side by side) or a stem and a stem-like leaf hanging next to it.
+      // Keep the one seen in more frames (the whole stem), drop the other.
+      std::vector<Stem> mine(stems.begin() + static_cast<long>(first_stem), stems.end());
+      std::stable_sort(mine.begin(), mine.end(), [](const Stem& a, const Stem& b) { return a.frames > b.frames; });
+      stems.resize(first_stem);
+      for (const Stem& c : mine) {
+        bool near = false;
+        for (size_t k = first_stem; k < stems.size() && !near; ++k) near = std::abs(stems[k].x_m - c.x_m) < o.min_spacing_m;
+        if (near) ++counts["suppressed_tracks"];
+        else stems.push_back(c);
+      }
+    }
     if (n == 0) throw InputError(cap.video, "no frame could be read (empty or damaged video)");
     if (declared > 0 && n < static_cast<int>(declared) - 1)
       throw InputError(cap.video, "the video stops early: read " + std::to_string(n) + " of the " +
@@ -873,6 +909,13 @@ void RunStemWidth(const StemWidthRequest& request) {
   WriteFileAtomic(run.Output("frames.csv"), frames_csv);
   WriteFileAtomic(run.Output("stems.csv"), stems_csv);
   WriteFileAtomic(run.Output("plot_stem_width.csv"), plot_csv);
+  if (o.debug_tracks) {
+    std::string groups = "group,stem\n";
+    for (size_t i = 0; i < stems.size(); ++i) groups += std::to_string(stems[i].track) + "," + std::to_string(i + 1) + "\n";
+    WriteFileAtomic(run.Output("debug_tracks.csv"), tracks_csv);
+    WriteFileAtomic(run.Output("debug_stems.csv"), groups);
+    WriteFileAtomic(run.Output("debug_travel.csv"), travel_csv);
+  }
   DrawHistogram(run.Output("histogram.png"), stems, o.histogram_bin_mm, scan.plot);
   Json frame_counts = Json::object();
   for (const auto& [k, v] : counts) frame_counts[k] = v;

@@ -5,6 +5,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "phenopod/core/atomic_file.h"
 #include "phenopod/core/cli.h"
 #include "phenopod/core/error.h"
 #include "phenopod/core/stage.h"
@@ -131,12 +132,22 @@ StemWidthEvaluation EvaluateStemWidth(const fs::path& gt_dir, const fs::path& wo
   match(0.015);
   // A detection left over next to a stem another detection already has is a double count.
   int doubles = 0, false_positives = 0;
+  StemWidthEvaluation e;
   for (const auto& f : found) {
-    if (f.gt >= 0) continue;
-    bool near_matched = false;
-    for (const auto& g : gt)
-      if (g.matches > 0 && std::abs(offset + scale * f.x + local[static_cast<size_t>(&f - found.data())] - g.x) < 0.02) near_matched = true;
-    (near_matched ? doubles : false_positives) += 1;
+    const size_t i = static_cast<size_t>(&f - found.data());
+    const double world = offset + scale * f.x + local[i];
+    e.found_world_x.push_back(world);
+    if (f.gt >= 0) {
+      e.found_gt.push_back(f.gt + 1);
+      e.found_class.push_back("match");
+      continue;
+    }
+    int near = 0;
+    for (size_t g = 0; g < gt.size(); ++g)
+      if (gt[g].matches > 0 && std::abs(world - gt[g].x) < 0.02) near = static_cast<int>(g) + 1;
+    (near ? doubles : false_positives) += 1;
+    e.found_gt.push_back(near);
+    e.found_class.push_back(near ? "double" : "false");
   }
   int visible = 0, visible_found = 0, found_all = 0;
   double err_flow = 0, err_lidar = 0, rel_flow = 0, rel_lidar = 0;
@@ -157,7 +168,6 @@ StemWidthEvaluation EvaluateStemWidth(const fs::path& gt_dir, const fs::path& wo
   }
   const double truth_mean = truth.at("width_mean_mm").get<double>();
   const double flow_mean = Parse(plot[0][3]), lidar_mean = Parse(plot[0][5]);
-  StemWidthEvaluation e;
   e.figures = {{"plot", truth.value("plot", "")},
                {"gt_width_mean_mm", truth_mean},
                {"width_flow_mean_mm", flow_mean},
@@ -186,10 +196,21 @@ int StemWidthEvaluateMain(int argc, char** argv) {
     std::string gt, work, out;
     app.add_option("--gt", gt, "the scan's gt/ folder (stems.csv, stem_width.json, distance.csv)")->required();
     app.add_option("--in", work, "work folder holding a completed stem-width stage")->required();
+    std::string details;
     app.add_option("--out", out, "also write the figures to this JSON file");
+    app.add_option("--details", details, "also write, per reported stem, its ground-truth stem and class (CSV)");
     app.parse(argc, argv);
     const auto e = EvaluateStemWidth(gt, work);
     if (!out.empty()) WriteJsonAtomic(out, e.figures);
+    if (!details.empty()) {
+      std::string csv = "stem,gt_stem,class,world_x_m\n";
+      for (size_t i = 0; i < e.found_gt.size(); ++i) {
+        char x[32];
+        std::snprintf(x, sizeof x, "%.4f", e.found_world_x[i]);
+        csv += std::to_string(i + 1) + "," + std::to_string(e.found_gt[i]) + "," + e.found_class[i] + "," + x + "\n";
+      }
+      WriteFileAtomic(details, csv);
+    }
     std::printf("%s\n", e.figures.dump(2).c_str());
     return 0;
   });

@@ -34,7 +34,10 @@ struct StemWidthOptions {
   int cut_edges_px = 3;
   double min_solidity = 0.9;                  // component area / convex hull area
   double min_eccentricity = 0.8;
-  double max_tilt_deg = 40;                   // orientation from vertical
+  // Orientation from vertical: the paper's 40 lets leaves hanging at 50-55 deg from horizontal
+  // through as stems (3 of the 4 false stems on tuning plot 203); stems lean a few degrees.
+  // 20 and 28 measured the same on the tuning plots; 28 keeps the most margin for leaning stems.
+  double max_tilt_deg = 28;
   int lines = 8;                              // N horizontal lines
   int min_lines = 2;                          // a detection needs this many lines across it
   // Corrections the paper does not make (docs/stem-width.md says why and how much).
@@ -64,6 +67,9 @@ struct StemWidthOptions {
   // Depth from flow and from LIDAR must agree within this fraction, else the detection is a stem
   // of another row (or a flow failure).
   double max_depth_disagreement = 0.5;
+  // That check per detection, from its own Farnebäck flow; off by default with flow_from_track,
+  // where the track's slope makes it (per-frame flow reads wide smooth stems at half their motion).
+  bool frame_flow_check = false;
   // Tracking.
   // The same check on a whole track, whose motion (its centre's Theil-Sen slope) gives depth to
   // a few per cent (encoder noise and slip, the stem's offset from the row line).
@@ -73,6 +79,10 @@ struct StemWidthOptions {
   // Tracks of one stem broken by a long occlusion are merged when their positions along the row
   // are this close and they never share a frame (stems of a row stand >= 3 cm apart).
   double track_merge_m = 0.012;
+  // Stems of a row stand >= 3 cm apart (the simulator's min_plant_gap_m; closer ones merge in any
+  // side view): of two stems nearer than this along the row, the one seen in fewer frames is a
+  // second piece of the other or a stem-like leaf beside it. Below 3 cm by the position error.
+  double min_spacing_m = 0.025;
   double track_max_width_change = 0;  // fraction of the track's median pixel width; 0 = off (measured: no gain)
   int min_track_frames = 3;
   // Positions along the row from the encoder's travel scaled, frame by frame, by the tracked
@@ -80,6 +90,7 @@ struct StemWidthOptions {
   bool position_from_flow = true;
   double trim_fraction = 0.2;       // each end, for a stem's robust mean over its frames
   double histogram_bin_mm = 2;
+  bool debug_tracks = false;        // debug_tracks.csv / debug_stems.csv for scripts/diagnose-stem-width
 
   void Declare(OptionSet& s);
   void Check() const { CheckDeclared(*this); }
@@ -98,6 +109,11 @@ void RunStemWidth(const StemWidthRequest& request);
 
 struct StemWidthEvaluation {
   Json figures;
+  // Per reported stem (stems.csv order): the ground-truth stem (1-based, 0 = none), its class
+  // ("match", "double", "false") and its position mapped onto the world, for diagnosis.
+  std::vector<int> found_gt;
+  std::vector<std::string> found_class;
+  std::vector<double> found_world_x;
 };
 // Compares WORK/phenotype/stem_width/ with <scan>/gt/ (stems.csv, stem_width.json, distance.csv).
 StemWidthEvaluation EvaluateStemWidth(const std::filesystem::path& gt_dir, const std::filesystem::path& work);
