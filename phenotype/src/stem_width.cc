@@ -1,6 +1,7 @@
 #include "phenopod/phenotype/stem_width.h"
 
 #include <algorithm>
+#include <climits>
 #include <chrono>
 #include <ctime>
 #include <cmath>
@@ -232,13 +233,31 @@ namespace {
 void DetectInBand(const cv::Mat& band_mask, int y0, int rows, const StemWidthOptions& o, std::vector<Detection>* out) {
   const double max_tilt = o.max_tilt_deg * M_PI / 180;
   const int correction = o.correct_morphology ? o.dilate_width - o.erode_size : 0;
-  cv::Mat labels, stats, centroids;
-  const int n = cv::connectedComponentsWithStats(band_mask, labels, stats, centroids, 8, CV_32S);
+  cv::Mat labels;
+  // Labels only, then area and box in one pass of our own: OpenCV 4.6's
+  // connectedComponentsWithStats took 0.7 ms on a 192x480 window against 0.16 ms for the
+  // labels alone (the cluttered background leaves ~80 specks per window).
+  const int n = cv::connectedComponents(band_mask, labels, 8, CV_32S);
+  struct Box { int area = 0, x0 = INT_MAX, y0 = INT_MAX, x1 = -1, y1 = -1; };
+  std::vector<Box> boxes(static_cast<size_t>(n));
+  for (int r = 0; r < labels.rows; ++r) {
+    const int* row = labels.ptr<int>(r);
+    for (int c = 0; c < labels.cols; ++c) {
+      if (row[c] == 0) continue;
+      Box& b = boxes[static_cast<size_t>(row[c])];
+      ++b.area;
+      b.x0 = std::min(b.x0, c);
+      b.x1 = std::max(b.x1, c);
+      b.y0 = std::min(b.y0, r);
+      b.y1 = std::max(b.y1, r);
+    }
+  }
   for (int k = 1; k < n; ++k) {
-    const int area = stats.at<int>(k, cv::CC_STAT_AREA);
+    const Box& b = boxes[static_cast<size_t>(k)];
+    const int area = b.area;
     if (area * o.bands < o.min_area_px) continue;
-    const int left = stats.at<int>(k, cv::CC_STAT_LEFT), width = stats.at<int>(k, cv::CC_STAT_WIDTH);
-    const int top = stats.at<int>(k, cv::CC_STAT_TOP), height = stats.at<int>(k, cv::CC_STAT_HEIGHT);
+    const int left = b.x0, width = b.x1 - b.x0 + 1;
+    const int top = b.y0, height = b.y1 - b.y0 + 1;
     // A component cut by the window's side is a stem partly outside it: its width would be short.
     // (The paper's single window does not need this; tracking measures the stem in other frames.)
     if (left == 0 || left + width >= band_mask.cols) continue;
@@ -747,7 +766,7 @@ void RunStemWidth(const StemWidthRequest& request) {
       if (!status.empty()) {
         ++counts[status];
         frames_csv += prefix + status + ",";
-        for (int i = 0; i <= o.lines + 1; ++i) frames_csv += ",";
+        for (int i = 0; i < o.lines + 4; ++i) frames_csv += ",";  // track, the W_P,i, mean, u, flow: empty
         frames_csv += (speed ? Num(*speed, 4) : "") + "," +
                       (lateral ? Num(*lateral - cap.camera_from_lidar_lateral_m, 4) : "") + ",,\n";
       } else {

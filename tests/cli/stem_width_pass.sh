@@ -27,6 +27,7 @@ check "stems.csv header (FORMATS.md)" '[ "$(head -1 $D/stems.csv)" = "scan_id,pl
 check "plot_stem_width.csv header (FORMATS.md)" \
   '[ "$(head -1 $D/plot_stem_width.csv)" = "scan_id,plot,stems,width_flow_mean_mm,width_flow_sd_mm,width_lidar_mean_mm,width_lidar_sd_mm" ]'
 check "frames.csv has a row per frame at least" '[ $(wc -l < $D/frames.csv) -gt 250 ]'
+check "frames.csv: every row has the header's fields" "awk -F, 'NR==1{n=NF} NF!=n{bad=1} END{exit bad}' $D/frames.csv"
 check "histogram written" '[ -s $D/histogram.png ]'
 "$BIN/phenotype" stem-width-evaluate --gt scan/gt --in work --out eval.json > eval.out 2>&1 || { cat eval.out; exit 1; }
 cat eval.out
