@@ -58,6 +58,7 @@ void StemWidthOptions::Declare(OptionSet& s) {
   s.Add("flow.poly_n", &flow_poly_n, "Farneback polynomial neighbourhood (5 or 7)", InRange(5, 7));
   s.Add("flow.poly_sigma", &flow_poly_sigma, "Farneback polynomial Gaussian sigma", GreaterThan(0.0));
   s.Add("flow.margin_px", &flow_margin_px, "flow only over the candidates' columns plus this margin, px (0 = the whole window)", AtLeast(0));
+  s.Add("flow.per_frame", &flow_per_frame, "per-frame Farneback medians in frames.csv even where nothing else uses them (slower)");
   s.Add("flow.full_frame", &flow_full_frame, "compute flow on the whole frame instead of the window (slow; a baseline)");
   s.Add("flow.from_track", &flow_from_track, "a stem's V_X from its tracked centroid's slope, not per-frame Farneback medians");
   s.Add("flow.min_px", &min_flow_px, "least usable flow, px per frame", GreaterThan(0.0));
@@ -624,6 +625,19 @@ void RunStemWidth(const StemWidthRequest& request) {
   std::string frames_csv = "capture,frame,t_s,status,track";
   for (int i = 1; i <= o.lines; ++i) frames_csv += ",wp" + std::to_string(i) + "_px";
   frames_csv += ",wp_mean_px,u_px,flow_vx_px,speed_mps,distance_m,width_flow_mm,width_lidar_mm\n";
+  // frames.csv rows, kept until the tracks are closed: without per-frame Farneback a detection's
+  // V_X (flow_vx_px) and W_S (width_flow_mm) are its track's, known only then.
+  struct FrameRow {
+    std::string head;          // up to u_px (or the whole row, for a frame without a detection)
+    int track = 0;
+    double vx = std::nan(""), k = 0, metres_per_frame = 0, w_flow = std::nan("");
+    std::string middle, tail;  // speed and distance; W_L
+  };
+  std::vector<FrameRow> frame_rows;
+  std::map<int, double> track_slope;  // track id (merged ones too) -> its stem's V_X
+  // Per-frame Farneback feeds only frames.csv when the stems' V_X is their track's slope and
+  // detections are not checked one by one: then it is not computed (it was 40 % of the time).
+  const bool per_frame_flow = o.flow_per_frame || o.frame_flow_check || !o.flow_from_track;
   std::vector<Stem> stems;
   std::map<std::string, int> counts;
   std::string tracks_csv = "track,group,fate\n";  // debug.tracks: every track's fate
@@ -739,7 +753,9 @@ void RunStemWidth(const StemWidthRequest& request) {
         cv::Mat hull_mask;
         detections = DetectStems(window, o, &hull_mask);
         if (detections.empty()) status = "no_stem";
-        else if (o.flow_full_frame || o.flow_margin_px <= 0)
+        else if (!per_frame_flow) {
+          // no per-frame flow (above)
+        } else if (o.flow_full_frame || o.flow_margin_px <= 0)
           cv::calcOpticalFlowFarneback(prev_small, small, flow, o.flow_pyr_scale, o.flow_levels, o.flow_winsize,
                                        o.flow_iterations, o.flow_poly_n, o.flow_poly_sigma, 0);
         else {
@@ -765,10 +781,12 @@ void RunStemWidth(const StemWidthRequest& request) {
       const std::string prefix = cap.id + "," + std::to_string(n) + "," + Num(t, 4) + ",";
       if (!status.empty()) {
         ++counts[status];
-        frames_csv += prefix + status + ",";
-        for (int i = 0; i < o.lines + 4; ++i) frames_csv += ",";  // track, the W_P,i, mean, u, flow: empty
-        frames_csv += (speed ? Num(*speed, 4) : "") + "," +
-                      (lateral ? Num(*lateral - cap.camera_from_lidar_lateral_m, 4) : "") + ",,\n";
+        FrameRow row;
+        row.head = prefix + status + ",";
+        for (int i = 0; i < o.lines + 4; ++i) row.head += ",";  // track, the W_P,i, mean, u, flow: empty
+        row.head += (speed ? Num(*speed, 4) : "") + "," +
+                    (lateral ? Num(*lateral - cap.camera_from_lidar_lateral_m, 4) : "") + ",,\n";
+        frame_rows.push_back(std::move(row));
       } else {
         ++counts["with_stems"];
       }
@@ -800,7 +818,7 @@ void RunStemWidth(const StemWidthRequest& request) {
         const double u = det.u + o.window_x;
         Detection at = det;  // flow is sampled in the flow image's own frame
         if (o.flow_full_frame) at.box += cv::Point(o.window_x, o.window_y);
-        const double vx = MedianFlowX(flow, at, o.flow_scale);
+        const double vx = per_frame_flow ? MedianFlowX(flow, at, o.flow_scale) : std::nan("");
         const double cosine = o.correct_view_angle ? std::cos(std::atan((u - cx) / fx)) : 1.0;
         const double k = det.wp_mean * cosine / fx;  // width per metre of depth
         // Depth of the stem's axis: the sensors see its near surface, half a width closer.
@@ -848,10 +866,18 @@ void RunStemWidth(const StemWidthRequest& request) {
         } else {
           ++counts["rejected_" + why];
         }
-        frames_csv += prefix + (why.empty() ? "stem" : why) + "," + (track ? std::to_string(track) : "");
-        for (const double w : det.wp) frames_csv += "," + Num(w, 0);
-        frames_csv += "," + Num(det.wp_mean, 2) + "," + Num(u, 1) + "," + Num(vx, 3) + "," + Num(*speed, 4) + "," +
-                      Num(distance, 4) + "," + Num(w_flow, 2) + "," + Num(w_lidar, 2) + "\n";
+        FrameRow row;
+        row.head = prefix + (why.empty() ? "stem" : why) + "," + (track ? std::to_string(track) : "");
+        for (const double w : det.wp) row.head += "," + Num(w, 0);
+        row.head += "," + Num(det.wp_mean, 2) + "," + Num(u, 1) + ",";
+        row.track = track;
+        row.vx = vx;
+        row.k = k;
+        row.metres_per_frame = *speed / cap.fps;
+        row.w_flow = w_flow;
+        row.middle = "," + Num(*speed, 4) + "," + Num(distance, 4) + ",";
+        row.tail = "," + Num(w_lidar, 2) + "\n";
+        frame_rows.push_back(std::move(row));
       }
       // Close tracks unseen for too long.
       for (size_t k = 0; k < active.size();) {
@@ -875,6 +901,8 @@ void RunStemWidth(const StemWidthRequest& request) {
         travel_csv += std::to_string(f) + "," + Num(x, 5) + "," + (camera_x.empty() ? "" : Num(camera_x[f], 5)) + "\n";
       }
     }
+    for (const Track& t : closed)
+      for (const int m : t.members) track_slope[m] = TrackSlope(t);
     const size_t first_stem = stems.size();
     for (const Track& t : closed) make_stem(t);
     if (o.min_spacing_m > 0) {
@@ -925,6 +953,19 @@ void RunStemWidth(const StemWidthRequest& request) {
   const std::string plot_csv = "scan_id,plot,stems,width_flow_mean_mm,width_flow_sd_mm,width_lidar_mean_mm,width_lidar_sd_mm\n" +
                                scan.scan_id + "," + scan.plot + "," + std::to_string(stems.size()) + "," + Num(mf, 2) + "," +
                                Num(df, 2) + "," + Num(ml, 2) + "," + Num(dl, 2) + "\n";
+  for (const FrameRow& row : frame_rows) {
+    frames_csv += row.head;
+    if (row.middle.empty()) continue;  // a frame without a detection: the row is whole
+    double vx = row.vx, w_flow = row.w_flow;
+    if (!per_frame_flow && row.track) {
+      const auto it = track_slope.find(row.track);
+      if (it != track_slope.end() && it->second > o.min_flow_px) {
+        vx = it->second;
+        w_flow = 1000 * row.k * row.metres_per_frame / vx * fx;
+      }
+    }
+    frames_csv += Num(vx, 3) + row.middle + Num(w_flow, 2) + row.tail;
+  }
   WriteFileAtomic(run.Output("frames.csv"), frames_csv);
   WriteFileAtomic(run.Output("stems.csv"), stems_csv);
   WriteFileAtomic(run.Output("plot_stem_width.csv"), plot_csv);

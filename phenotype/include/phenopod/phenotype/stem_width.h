@@ -50,7 +50,11 @@ struct StemWidthOptions {
   int flow_levels = 2, flow_winsize = 15, flow_iterations = 2, flow_poly_n = 5;
   double flow_poly_sigma = 1.2;
   int flow_margin_px = 24;           // flow over the candidates' columns plus this margin (0 = window)
-  bool flow_full_frame = false;      // flow on the whole frame (the benchmark's baseline), not the window
+  bool flow_full_frame = false;
+  // Per-frame Farnebäck is computed where something uses it: flow_from_track off or
+  // frame_flow_check on. Otherwise frames.csv's flow_vx_px / width_flow_mm are the track's; this
+  // forces the per-frame medians into frames.csv instead (the benchmark's "with Farneback" run).
+  bool flow_per_frame = false;      // flow on the whole frame (the benchmark's baseline), not the window
   // A stem's pixel velocity from the slope of its tracked centroid over all its frames instead of
   // each frame's Farnebäck median (which the slow background drags ~10 % low on smooth stems).
   bool flow_from_track = true;
