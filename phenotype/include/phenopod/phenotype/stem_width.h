@@ -88,7 +88,12 @@ struct StemWidthOptions {
   // second piece of the other or a stem-like leaf beside it. Below 3 cm by the position error.
   double min_spacing_m = 0.025;
   double track_max_width_change = 0;  // fraction of the track's median pixel width; 0 = off (measured: no gain)
-  int min_track_frames = 3;
+  // Frames a track needs to be a stem. 2: five of the eight visible stems the tuning plots still
+  // missed with 3 were seen whole in only 1-2 frames (leaves across them the rest of the way);
+  // 2 found 4 of them and added no false or double stem there (track.min_spacing_m drops 2-frame
+  // pieces beside a stem). A 2-frame stem has a LIDAR width but no flow width (the track's
+  // Theil-Sen V_X needs 3 frames).
+  int min_track_frames = 2;
   // Positions along the row from the encoder's travel scaled, frame by frame, by the tracked
   // stems' own motion (wheel slip moves encoder positions by centimetres).
   bool position_from_flow = true;
