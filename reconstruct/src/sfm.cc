@@ -78,6 +78,7 @@ Json SfmResult::Figures() const {
                               {"mean_turned_deg", compared ? sum_deg / compared : 0.0}, {"max_turned_deg", max_deg}};
   if (uncalibrated) {
     out["alignment"] = alignment.ToJson();
+    if (mapper_alignment) out["mapper_alignment"] = mapper_alignment->ToJson();
     out["intrinsics"] = intrinsics_refined ? "refined_by_mapper" : "rig_params_fixed";
     Json others = Json::array();
     for (const auto& m : other_models) others.push_back({{"model", m.index}, {"images", m.images}, {"points3d", m.points}});
@@ -345,9 +346,8 @@ bool EnoughTriangulated(const SparseImage& s, const SfmOptions& o, SfmImage* ima
 // neither, so the model goes in renamed ("rig003/snap001"), one camera per rig camera, and comes
 // back with the original names and camera ids. Images of a height whose reference camera did not
 // register keep independent poses (COLMAP's rule).
-SparseModel RigBundleAdjust(const Scan& scan, const SfmResult& sfm, const fs::path& work, const std::string& colmap,
-                            const std::vector<std::string>& extra_args, const fs::path& ba_log) {
-  const SparseModel& in = sfm.rig_model;
+SparseModel RigBundleAdjust(const Scan& scan, const SfmResult& sfm, const SparseModel& in, const fs::path& work,
+                            const std::string& colmap, const std::vector<std::string>& extra_args, const fs::path& ba_log) {
   std::map<std::string, int> rig_camera_id, snapshot_of;
   for (size_t k = 0; k < scan.captures.size(); ++k) snapshot_of[scan.captures[k].id] = static_cast<int>(k);
   SparseModel rig;
@@ -394,7 +394,14 @@ SparseModel RigBundleAdjust(const Scan& scan, const SfmResult& sfm, const fs::pa
                     "--output_type", "TXT"},
                    work / "colmap.log");
   SparseModel out = ReadSparseModelText(work / "rig_adjusted_text");
+  // Intrinsics go back per original camera. Fixed (calibrated mode) they are the input's; refined
+  // (uncalibrated mode, one COLMAP camera per rig camera) each takes its rig camera's result.
+  const SparseModel adjusted_cameras = out;
   out.cameras = in.cameras;
+  for (const auto& [id, s] : adjusted_cameras.images) {
+    const auto original = in.images.find(id);
+    if (original != in.images.end()) out.cameras[original->second.camera_id].intrinsics = adjusted_cameras.cameras.at(s.camera_id).intrinsics;
+  }
   for (auto& [id, s] : out.images) {
     const auto original = in.images.find(id);
     if (original == in.images.end()) throw InternalError("rig_bundle_adjuster returned image " + std::to_string(id) + ", which it was not given");
@@ -473,7 +480,7 @@ SfmResult CalibratedSfm(const Scan& scan, const fs::path& image_root, const fs::
                                                      "--BundleAdjustment.refine_extra_params", "0"};
   result.bundle_adjustment = o.bundle_adjustment == PoseAdjustment::kRig ? "rig" : "free";
   if (o.bundle_adjustment == PoseAdjustment::kRig) {
-    result.model = RigBundleAdjust(scan, result, work, colmap, fixed_intrinsics, ba_log);
+    result.model = RigBundleAdjust(scan, result, result.rig_model, work, colmap, fixed_intrinsics, ba_log);
   } else {
     fs::create_directories(work / "adjusted");
     std::vector<std::string> argv = {colmap, "bundle_adjuster", "--input_path", (work / "triangulated").string(), "--output_path", (work / "adjusted").string()};
@@ -646,6 +653,32 @@ SfmResult UncalibratedSfm(const Scan& scan, const fs::path& image_root, const fs
   // Metric world frame from the scan's cues.
   t = std::chrono::steady_clock::now();
   result.alignment = AlignToWorld(scan, align);
+  bool extrinsics_known = true;
+  for (size_t k : registered) extrinsics_known = extrinsics_known && scan.rig->Find(result.images[k].camera)->pod_from_camera.has_value();
+  if (extrinsics_known) {
+    // The rig's relative poses are known and only the intrinsics are not: the mapper's free
+    // geometry is weak here (one to three images per unknown camera) and random from run to run
+    // (COLMAP seeds its worker threads' RANSAC from the clock): on a 1 x 10 scan its baseline
+    // residual ranged 0.9-2.4 % and its scale 1.5 % over six runs. So the model is brought to the
+    // metric frame by the cues, then adjusted with the rig held rigid (one pose per height, the
+    // relative poses as pod_from_camera gives them) while the intrinsics are refined, as in the
+    // calibrated mode; the cues are then measured again on the adjusted model.
+    const Similarity& first = result.alignment.world_from_sfm;
+    for (auto& [id, image] : model.images) image.SetWorldFromCamera(first.ApplyToPose(image.WorldFromCamera()));
+    for (auto& [id, point] : model.points) point.xyz = first.Apply(point.xyz);
+    const fs::path rig_log = work / "rig_bundle_adjuster.log";
+    model = RigBundleAdjust(scan, result, model, work, colmap,
+                            {"--BundleAdjustment.refine_focal_length", "1", "--BundleAdjustment.refine_principal_point", "0",
+                             "--BundleAdjustment.refine_extra_params", "1"},
+                            rig_log);
+    result.ba_initial_px = ParseBaCost(rig_log, "Initial");
+    result.ba_final_px = ParseBaCost(rig_log, "Final");
+    result.bundle_adjustment = "mapper_then_rig";
+    result.mapper_alignment = result.alignment;
+    align.clear();
+    for (size_t k : registered) align.push_back({result.images[k].capture, result.images[k].camera, model.images.at(result.images[k].image_id).WorldFromCamera()});
+    result.alignment = AlignToWorld(scan, align);
+  }
   for (const auto& cue : result.alignment.scale_cues) {
     const double disagreement = std::abs(cue.scale / result.alignment.world_from_sfm.scale - 1.0);
     if (result.alignment.scale_rms_relative > o.max_scale_residual || disagreement > o.max_scale_residual) {

@@ -2,7 +2,7 @@
 # The uncalibrated pod mode end to end on a small simulated scan (one arm height x 10 cameras,
 # 640x480, rig with pod_from_camera but without params): COLMAP's mapper with unknown
 # intrinsics, then scale from the rig baseline, gravity from the rig's orientation, origin from
-# world_from_pod. Checks against the simulator's camera truth: metric scale within 0.5 % (the
+# world_from_pod, then a rig bundle adjustment (rig held rigid, intrinsics refined). Checks against the simulator's camera truth: metric scale within 0.5 % (the
 # issue's target), z up within 0.5 deg, camera centres within 5 mm; reconstruct.json names the
 # cues. Then the same scan without pod_from_camera has no scale cue (one height: no arm motion)
 # and exits 3 naming the scan, before any work, with no marker and no cloud. The arm-motion cue
@@ -50,6 +50,7 @@ check("mode", sfm["mode"] == "uncalibrated", sfm["mode"])
 check("scale fixed by the rig baseline", sfm["alignment"]["scale"]["fixed_by"] == ["rig_baseline"], sfm["alignment"]["scale"]["fixed_by"])
 check("gravity fixed by the rig orientation", sfm["alignment"]["gravity"]["fixed_by"] == "rig_orientation", sfm["alignment"]["gravity"])
 check("intrinsics refined by the mapper", sfm["intrinsics"] == "refined_by_mapper", sfm["intrinsics"])
+check("rig adjustment after the mapper", sfm["bundle_adjustment"] == "mapper_then_rig", sfm["bundle_adjustment"])
 check("metric cues at the top level", "metric_cues" in figures, list(figures))
 check("registered", sfm["registered"] == 10, f"{sfm['registered']} of {sfm['images']}")
 # The sparse model's cameras against the truth.

@@ -10,6 +10,7 @@
 
 #include <filesystem>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -86,7 +87,10 @@ struct SfmResult {
   bool uncalibrated = false;
   std::vector<SfmImage> images;
   SparseModel model;        // after bundle adjustment (uncalibrated: the mapper's, aligned), ids as in the database
-  std::string bundle_adjustment;  // "rig" or "free" (calibrated), "mapper" (uncalibrated)
+  std::string bundle_adjustment;  // "rig" or "free" (calibrated); "mapper", or "mapper_then_rig" when the rig's extrinsics are known
+  // Uncalibrated with known extrinsics: the cues measured on the mapper's model, before the rig
+  // adjustment (`alignment` is then measured on the adjusted model).
+  std::optional<MetricAlignment> mapper_alignment;
   SparseModel rig_model;    // the rig's poses with the points triangulated from them (uncalibrated: = model)
   MetricAlignment alignment;          // uncalibrated: how the mapper's model was made metric
   std::vector<OtherModel> other_models;  // uncalibrated: the mapper's smaller models, not used
