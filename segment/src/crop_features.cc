@@ -14,6 +14,7 @@
 #include "phenopod/core/config_subtree.h"
 #include "phenopod/core/error.h"
 #include "phenopod/segment/crop.h"
+#include "crop_regions.h"
 
 namespace phenopod::crop {
 
@@ -396,41 +397,12 @@ void ComputeNeighboursPcl(const Frame& fr, const CropOptions& o, Features* f) {
 }
 
 void RemoveSparseRegions(const CropOptions& o, const Features& f, Frame* fr) {
-  const size_t n = fr->size();
+  // A point with at least min_points - 1 neighbours is in a large enough region by itself, so
+  // only the regions of points with fewer need a search.
   const int min_points = o.min_region_points;
-  // A point with at least min_points - 1 neighbours is in a large enough region, so only the
-  // regions of points with fewer need a search, and it stops as soon as it proves the region
-  // large enough. 0 unknown, 1 large enough, 2 searched and too small.
-  thread_local std::vector<uint8_t> state;
-  thread_local std::vector<int32_t> stack, members;
-  state.assign(n, 0);
-  for (size_t s = 0; s < n; ++s) {
-    if (!fr->valid[s] || state[s] || f.nc[s] + 1 >= min_points) continue;
-    members.assign(1, static_cast<int32_t>(s));
-    stack.assign(1, static_cast<int32_t>(s));
-    state[s] = 2;
-    bool large = false;
-    while (!stack.empty() && !large) {
-      const int32_t i = stack.back();
-      stack.pop_back();
-      for (int32_t k = f.start[static_cast<size_t>(i)]; k < f.start[static_cast<size_t>(i) + 1]; ++k) {
-        const size_t j = static_cast<size_t>(f.adj[static_cast<size_t>(k)]);
-        if (state[j] == 2) continue;
-        if (state[j] == 1 || f.nc[j] + 1 >= min_points) {
-          large = true;
-          break;
-        }
-        state[j] = 2;
-        members.push_back(static_cast<int32_t>(j));
-        stack.push_back(static_cast<int32_t>(j));
-      }
-      if (static_cast<int>(members.size()) >= min_points) large = true;
-    }
-    for (int32_t i : members) {
-      state[static_cast<size_t>(i)] = large ? 1 : 2;
-      if (!large) fr->valid[static_cast<size_t>(i)] = 0;
-    }
-  }
+  RemoveSmallRegions(
+      f, fr->size(), min_points, [&](size_t i) { return fr->valid[i] != 0; },
+      [&](size_t i) { return f.nc[i] + 1 >= min_points; }, [&](size_t i) { fr->valid[i] = 0; });
 }
 
 void ComputeGradients(const Frame& fr, Features* f) {

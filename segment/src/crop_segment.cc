@@ -10,6 +10,7 @@
 #include <spdlog/spdlog.h>
 
 #include "phenopod/segment/crop.h"
+#include "crop_regions.h"
 
 namespace phenopod::crop {
 namespace {
@@ -115,42 +116,11 @@ void Grow3d(const Features& f, int rounds, Mask* m, Allowed allowed) {
   }
 }
 
-// Removes 3-D regions (10 mm connectivity) of `m` with fewer than `min_points` points. A search
-// stops as soon as its region is proven large enough (min_points found, or a point already
-// known to be in a large region reached), so a large region is not walked whole.
+// Removes 3-D regions (10 mm connectivity) of `m` with fewer than `min_points` points.
 void FilterRegions3d(const Features& f, int min_points, Mask* m) {
-  if (min_points <= 1) return;  // every region has a point
-  const size_t n = m->size();
-  thread_local std::vector<uint8_t> state;  // 0 unknown, 1 in a large region, 2 being searched
-  thread_local std::vector<int32_t> stack, members;
-  state.assign(n, 0);
-  for (size_t s = 0; s < n; ++s) {
-    if (!(*m)[s] || state[s]) continue;
-    members.assign(1, static_cast<int32_t>(s));
-    stack.assign(1, static_cast<int32_t>(s));
-    state[s] = 2;
-    bool large = false;
-    while (!stack.empty() && !large) {
-      const int32_t p = stack.back();
-      stack.pop_back();
-      for (int32_t k = f.start[static_cast<size_t>(p)]; k < f.start[static_cast<size_t>(p) + 1]; ++k) {
-        const size_t q = static_cast<size_t>(f.adj[static_cast<size_t>(k)]);
-        if (!(*m)[q] || state[q] == 2) continue;
-        if (state[q] == 1) {
-          large = true;
-          break;
-        }
-        state[q] = 2;
-        members.push_back(static_cast<int32_t>(q));
-        stack.push_back(static_cast<int32_t>(q));
-      }
-      if (static_cast<int>(members.size()) >= min_points) large = true;
-    }
-    for (int32_t p : members) {
-      state[static_cast<size_t>(p)] = 1;  // large, or removed (no longer in m)
-      if (!large) (*m)[static_cast<size_t>(p)] = 0;
-    }
-  }
+  RemoveSmallRegions(
+      f, m->size(), min_points, [&](size_t i) { return (*m)[i] != 0; }, [](size_t) { return false; },
+      [&](size_t i) { (*m)[i] = 0; });
 }
 
 }  // namespace
