@@ -133,36 +133,6 @@ __attribute__((target("avx2"))) WindowSums WindowAvx2Narrow(const Padded& img, i
   return s;
 }
 
-__attribute__((target("avx2"))) WindowSums WindowAvx2(const Padded& img, int minx, int miny, int maxx, int maxy, int c, int r) {
-  const int width = maxx - minx + 1, chunks = (width + 31) / 32;
-  alignas(32) uint8_t lanes[32 * 5];
-  __m256i cnt[5];
-  for (int k = 0; k < chunks; ++k) cnt[k] = _mm256_setzero_si256();
-  const int lo = std::max(c - r, 0), hi = std::min(c + r, 255);
-  const __m256i zero = _mm256_setzero_si256(), vlo = _mm256_set1_epi8(static_cast<char>(lo)), vspan = _mm256_set1_epi8(static_cast<char>(hi - lo));
-  alignas(32) uint8_t tail_bytes[32];
-  for (int k = 0; k < 32; ++k) tail_bytes[k] = k < width - 32 * (chunks - 1) ? 0xFF : 0;
-  const __m256i tail = _mm256_load_si256(reinterpret_cast<const __m256i*>(tail_bytes));
-  __m256i vsum = zero, ysum = zero;
-  for (int y = miny; y <= maxy; ++y) {
-    const uint8_t* p = img.row(y) + minx;
-    const __m256i yv = _mm256_set1_epi8(static_cast<char>(y - miny));
-    for (int k = 0; k < chunks; ++k) {
-      const __m256i a = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p + 32 * k));
-      const __m256i d = _mm256_sub_epi8(a, vlo);
-      __m256i m = _mm256_cmpeq_epi8(_mm256_min_epu8(d, vspan), d);
-      if (k == chunks - 1) m = _mm256_and_si256(m, tail);
-      cnt[k] = _mm256_sub_epi8(cnt[k], m);
-      vsum = _mm256_add_epi64(vsum, _mm256_sad_epu8(_mm256_and_si256(m, a), zero));
-      ysum = _mm256_add_epi64(ysum, _mm256_sad_epu8(_mm256_and_si256(m, yv), zero));
-    }
-  }
-  for (int k = 0; k < chunks; ++k) _mm256_store_si256(reinterpret_cast<__m256i*>(lanes + 32 * k), cnt[k]);
-  alignas(32) long long v4[4], y4[4];
-  _mm256_store_si256(reinterpret_cast<__m256i*>(v4), vsum);
-  _mm256_store_si256(reinterpret_cast<__m256i*>(y4), ysum);
-  return FinishLanes(lanes, width, minx, miny, v4[0] + v4[1] + v4[2] + v4[3], y4[0] + y4[1] + y4[2] + y4[3]);
-}
 #endif
 
 template <class Window>
@@ -220,11 +190,13 @@ cv::Mat MeanShiftGrey(const cv::Mat& grey, int spatial_radius, int range_radius,
     switch (kernel) {
 #ifdef PHENOPOD_MS_X86
       case MeanShiftKernel::kAvx2:
+        // Wider windows (s_p > 15, not the paper's 12) take the SSE2 kernel: same output, and
+        // not worth an AVX2 copy of it.
         if (2 * spatial_radius + 1 <= 32) {
           FilterRows(img, y0, y1, spatial_radius, range_radius, skip_zero, WindowAvx2Narrow, &dst);
           break;
         }
-        FilterRows(img, y0, y1, spatial_radius, range_radius, skip_zero, WindowAvx2, &dst); break;
+        [[fallthrough]];
       case MeanShiftKernel::kSse2: FilterRows(img, y0, y1, spatial_radius, range_radius, skip_zero, WindowSse2, &dst); break;
 #endif
       default: FilterRows(img, y0, y1, spatial_radius, range_radius, skip_zero, WindowScalar, &dst); break;
