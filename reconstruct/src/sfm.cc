@@ -333,6 +333,19 @@ bool EnoughTriangulated(const SparseImage& s, const SfmOptions& o, SfmImage* ima
   return false;
 }
 
+// How far the refined pose lies from the nominal one (sfm.pose_refinement).
+void CompareWithNominal(SfmImage* image) {
+  const Eigen::Matrix4d delta = image->nominal_world_from_camera.inverse() * image->refined_world_from_camera;
+  image->moved_mm = 1000.0 * (image->refined_world_from_camera.topRightCorner<3, 1>() - image->nominal_world_from_camera.topRightCorner<3, 1>()).norm();
+  image->turned_deg = Eigen::AngleAxisd(Eigen::Matrix3d(delta.topLeftCorner<3, 3>())).angle() * 180.0 / 3.14159265358979323846;
+}
+
+// Moves every pose and point of the model by x -> s R x + t.
+void ApplySimilarity(const Similarity& sim, SparseModel* model) {
+  for (auto& [id, image] : model->images) image.SetWorldFromCamera(sim.ApplyToPose(image.WorldFromCamera()));
+  for (auto& [id, point] : model->points) point.xyz = sim.Apply(point.xyz);
+}
+
 // COLMAP's rig_bundle_adjuster on the triangulated model, with the rig held rigid: every arm
 // height is one snapshot of the calibrated rig, the cameras' relative poses (pod_from_camera)
 // stay as calibrated, and only one pose per height moves. Why not plain bundle_adjuster: with
@@ -394,17 +407,15 @@ SparseModel RigBundleAdjust(const Scan& scan, const SfmResult& sfm, const Sparse
                     "--output_type", "TXT"},
                    work / "colmap.log");
   SparseModel out = ReadSparseModelText(work / "rig_adjusted_text");
-  // Intrinsics go back per original camera. Fixed (calibrated mode) they are the input's; refined
-  // (uncalibrated mode, one COLMAP camera per rig camera) each takes its rig camera's result.
-  const SparseModel adjusted_cameras = out;
+  // Back to the original names and cameras. Each original camera takes the intrinsics of its rig
+  // camera: unchanged where they were fixed (calibrated mode, where rig cameras with equal
+  // intrinsics share an original camera), refined otherwise (uncalibrated mode, one each).
+  const std::map<int, SparseCamera> rig_cameras = std::move(out.cameras);
   out.cameras = in.cameras;
-  for (const auto& [id, s] : adjusted_cameras.images) {
-    const auto original = in.images.find(id);
-    if (original != in.images.end()) out.cameras[original->second.camera_id].intrinsics = adjusted_cameras.cameras.at(s.camera_id).intrinsics;
-  }
   for (auto& [id, s] : out.images) {
     const auto original = in.images.find(id);
     if (original == in.images.end()) throw InternalError("rig_bundle_adjuster returned image " + std::to_string(id) + ", which it was not given");
+    out.cameras.at(original->second.camera_id).intrinsics = rig_cameras.at(s.camera_id).intrinsics;
     s.camera_id = original->second.camera_id;
     s.name = original->second.name;
   }
@@ -504,9 +515,7 @@ SfmResult CalibratedSfm(const Scan& scan, const fs::path& image_root, const fs::
     }
     const SparseImage& s = it->second;
     image.refined_world_from_camera = s.WorldFromCamera();
-    const Eigen::Matrix4d delta = image.nominal_world_from_camera.inverse() * image.refined_world_from_camera;
-    image.moved_mm = 1000.0 * (image.refined_world_from_camera.topRightCorner<3, 1>() - image.nominal_world_from_camera.topRightCorner<3, 1>()).norm();
-    image.turned_deg = Eigen::AngleAxisd(Eigen::Matrix3d(delta.topLeftCorner<3, 3>())).angle() * 180.0 / 3.14159265358979323846;
+    CompareWithNominal(&image);
     if (!EnoughTriangulated(s, o, &image)) continue;
     image.registered = true;
   }
@@ -653,8 +662,9 @@ SfmResult UncalibratedSfm(const Scan& scan, const fs::path& image_root, const fs
   // Metric world frame from the scan's cues.
   t = std::chrono::steady_clock::now();
   result.alignment = AlignToWorld(scan, align);
-  bool extrinsics_known = true;
-  for (size_t k : registered) extrinsics_known = extrinsics_known && scan.rig->Find(result.images[k].camera)->pod_from_camera.has_value();
+  // Every rig camera, not only the registered ones: the rig adjustment takes every image of the model.
+  const bool extrinsics_known = std::all_of(scan.rig->cameras.begin(), scan.rig->cameras.end(),
+                                            [](const RigCamera& c) { return c.pod_from_camera.has_value(); });
   if (extrinsics_known) {
     // The rig's relative poses are known and only the intrinsics are not: the mapper's free
     // geometry is weak here (one to three images per unknown camera) and random from run to run
@@ -663,9 +673,7 @@ SfmResult UncalibratedSfm(const Scan& scan, const fs::path& image_root, const fs
     // metric frame by the cues, then adjusted with the rig held rigid (one pose per height, the
     // relative poses as pod_from_camera gives them) while the intrinsics are refined, as in the
     // calibrated mode; the cues are then measured again on the adjusted model.
-    const Similarity& first = result.alignment.world_from_sfm;
-    for (auto& [id, image] : model.images) image.SetWorldFromCamera(first.ApplyToPose(image.WorldFromCamera()));
-    for (auto& [id, point] : model.points) point.xyz = first.Apply(point.xyz);
+    ApplySimilarity(result.alignment.world_from_sfm, &model);
     const fs::path rig_log = work / "rig_bundle_adjuster.log";
     model = RigBundleAdjust(scan, result, model, work, colmap,
                             {"--BundleAdjustment.refine_focal_length", "1", "--BundleAdjustment.refine_principal_point", "0",
@@ -692,16 +700,13 @@ SfmResult UncalibratedSfm(const Scan& scan, const fs::path& image_root, const fs
     }
   }
   const Similarity& sim = result.alignment.world_from_sfm;
-  for (auto& [id, image] : model.images) image.SetWorldFromCamera(sim.ApplyToPose(image.WorldFromCamera()));
-  for (auto& [id, point] : model.points) point.xyz = sim.Apply(point.xyz);
+  ApplySimilarity(sim, &model);
   result.seconds["alignment"] = Since(t);
   for (size_t k : registered) {
     SfmImage& image = result.images[k];
     image.refined_world_from_camera = model.images.at(image.image_id).WorldFromCamera();
     if (image.has_nominal) {
-      const Eigen::Matrix4d delta = image.nominal_world_from_camera.inverse() * image.refined_world_from_camera;
-      image.moved_mm = 1000.0 * (image.refined_world_from_camera.topRightCorner<3, 1>() - image.nominal_world_from_camera.topRightCorner<3, 1>()).norm();
-      image.turned_deg = Eigen::AngleAxisd(Eigen::Matrix3d(delta.topLeftCorner<3, 3>())).angle() * 180.0 / 3.14159265358979323846;
+      CompareWithNominal(&image);
     } else {
       // No nominal pose to compare with: the aligned pose is the only one there is.
       image.nominal_world_from_camera = image.refined_world_from_camera;
