@@ -164,9 +164,7 @@ std::optional<double> FitRowDistance(const std::vector<double>& angle, const std
   if (static_cast<int>(xs.size()) < o.lidar_min_points) return std::nullopt;
   // Weighted robust regression lateral = a + b x (IRLS with Huber weights), started from the median:
   // the row's stems and leaves scatter about the line, with a long tail of stray returns.
-  std::vector<double> sorted = ys;
-  std::nth_element(sorted.begin(), sorted.begin() + static_cast<long>(sorted.size() / 2), sorted.end());
-  double a = sorted[sorted.size() / 2], b = 0;
+  double a = Median(ys), b = 0;
   for (int iteration = 0; iteration < 10; ++iteration) {
     double sw = 0, sx = 0, sy = 0, sxx = 0, sxy = 0;
     for (size_t i = 0; i < xs.size(); ++i) {
@@ -413,6 +411,12 @@ double TrimmedMean(std::vector<double> v, double trim) {
   return n ? sum / static_cast<double>(n) : std::nan("");
 }
 
+double Median(std::vector<double> v) {
+  if (v.empty()) return std::nan("");
+  std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
+  return v[v.size() / 2];
+}
+
 }  // namespace stemwidth
 
 namespace {
@@ -462,12 +466,6 @@ double PredictU(const Track& t, int n) {
   return (sy - b * sx) / sn + b * n;
 }
 
-double Median(std::vector<double> v) {
-  if (v.empty()) return std::nan("");
-  std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
-  return v[v.size() / 2];
-}
-
 // Pixel velocity of a track: the Theil-Sen slope of u over frames (the median of the pairwise
 // slopes), which a wrongly associated detection or a centroid shifted by a crossing leaf does
 // not move; a least-squares slope did (one bad frame made a stem's flow width 3.7x its LIDAR one).
@@ -477,8 +475,7 @@ double TrackSlope(const Track& t) {
     for (size_t j = i + 1; j < t.us.size(); ++j)
       if (t.frames[j] != t.frames[i]) slopes.push_back((t.us[j] - t.us[i]) / (t.frames[j] - t.frames[i]));
   if (slopes.size() < 3) return std::nan("");
-  std::nth_element(slopes.begin(), slopes.begin() + static_cast<long>(slopes.size() / 2), slopes.end());
-  return slopes[slopes.size() / 2];
+  return Median(std::move(slopes));
 }
 
 // Tracks of one stem broken by an occlusion longer than track.max_missed: the stem's position

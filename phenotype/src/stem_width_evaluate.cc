@@ -122,10 +122,7 @@ StemWidthEvaluation EvaluateStemWidth(const fs::path& gt_dir, const fs::path& wo
       for (const auto& m : found)
         if (m.gt >= 0 && std::abs(m.x - found[f].x) < 0.4)
           r.push_back(gt[static_cast<size_t>(m.gt)].x - (offset + scale * m.x));
-      if (r.size() >= 3) {
-        std::nth_element(r.begin(), r.begin() + static_cast<long>(r.size() / 2), r.end());
-        next[f] = r[r.size() / 2];
-      }
+      if (r.size() >= 3) next[f] = stemwidth::Median(std::move(r));
     }
     local = next;
   }

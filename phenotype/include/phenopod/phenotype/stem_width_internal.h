@@ -65,4 +65,7 @@ double MedianFlowX(const cv::Mat& flow, const Detection& d, double scale);
 // Mean after trimming `trim` of the values from each end; NaNs ignored.
 double TrimmedMean(std::vector<double> v, double trim);
 
+// The middle value (of an even count, the upper of the two middle ones); NaN when empty.
+double Median(std::vector<double> v);
+
 }  // namespace phenopod::stemwidth
