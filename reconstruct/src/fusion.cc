@@ -11,6 +11,7 @@
 
 #include "phenopod/core/parallel.h"
 #include "phenopod/core/ply_vectors.h"
+#include "phenopod/core/voxel_key.h"
 
 namespace phenopod {
 
@@ -28,13 +29,6 @@ void FusionOptions::Check() const { CheckDeclared(*this); }
 
 namespace {
 
-struct VoxelKey {
-  int64_t x, y, z;
-  bool operator==(const VoxelKey& o) const { return x == o.x && y == o.y && z == o.z; }
-};
-struct VoxelHash {
-  size_t operator()(const VoxelKey& k) const { return static_cast<size_t>(k.x * 73856093LL ^ k.y * 19349663LL ^ k.z * 83492791LL); }
-};
 
 }  // namespace
 
@@ -145,8 +139,7 @@ PlyCloud CleanFusedPoints(std::vector<FusedPointCloudRow> points, const std::opt
     std::unordered_map<VoxelKey, Sum, VoxelHash> voxels;
     const double inv = 1.0 / o.voxel_m;
     for (const auto& p : points) {
-      const VoxelKey key{static_cast<int64_t>(std::floor(p.position.x() * inv)), static_cast<int64_t>(std::floor(p.position.y() * inv)),
-                         static_cast<int64_t>(std::floor(p.position.z() * inv))};
+      const VoxelKey key = VoxelKey::Of(p.position.x(), p.position.y(), p.position.z(), inv);
       Sum& s = voxels[key];
       s.p += p.position.cast<double>();
       s.n += p.normal.cast<double>();

@@ -17,6 +17,7 @@
 
 #include "phenopod/core/camera_model.h"
 #include "phenopod/core/error.h"
+#include "phenopod/core/voxel_key.h"
 #include "phenopod/core/logging.h"
 #include "phenopod/core/parallel.h"
 #include "phenopod/core/ply_vectors.h"
@@ -127,15 +128,6 @@ IcpCloud::Ptr Thin(const Cloud& cloud, double voxel) {
   return ThinPoints(xyzn, voxel);
 }
 
-struct VoxelKey {
-  int64_t x, y, z;
-  bool operator==(const VoxelKey& o) const { return x == o.x && y == o.y && z == o.z; }
-};
-struct VoxelHash {
-  size_t operator()(const VoxelKey& k) const {
-    return static_cast<size_t>(k.x * 73856093LL ^ k.y * 19349663LL ^ k.z * 83492791LL);
-  }
-};
 struct VoxelSum {
   Eigen::Vector3d position = Eigen::Vector3d::Zero();
   Eigen::Vector3d normal = Eigen::Vector3d::Zero();
@@ -228,8 +220,7 @@ TurntableResult FuseTurntable(const Scan& scan, const TurntableOptions& o) {
   for (size_t k = 0; k < clouds.size(); ++k) {
     if (!result.frames[k].registered) continue;
     for (const auto& p : *clouds[k]) {
-      const VoxelKey key{static_cast<int64_t>(std::floor(p.x * inv)), static_cast<int64_t>(std::floor(p.y * inv)),
-                         static_cast<int64_t>(std::floor(p.z * inv))};
+      const VoxelKey key = VoxelKey::Of(p.x, p.y, p.z, inv);
       VoxelSum& v = voxels[key];
       v.position += Eigen::Vector3d(p.x, p.y, p.z);
       v.normal += Eigen::Vector3d(p.normal_x, p.normal_y, p.normal_z);

@@ -18,6 +18,7 @@
 #include "phenopod/core/labels.h"
 #include "phenopod/core/logging.h"
 #include "phenopod/core/stage.h"
+#include "phenopod/core/voxel_key.h"
 
 namespace phenopod {
 namespace fs = std::filesystem;
@@ -284,16 +285,14 @@ PreparedCloud PrepareCloud(PlyCloud cloud, size_t non_finite_dropped, const Segm
   Points3f fpoints, forient;
   std::vector<uint32_t> cell_of(m);
   if (o.voxel_m > 0) {
-    std::unordered_map<int64_t, uint32_t> cells;
+    std::unordered_map<VoxelKey, uint32_t, VoxelHash> cells;
     cells.reserve(m);
+    const double cells_per_m = 1.0 / o.voxel_m;
     std::vector<Eigen::Vector3d> sum, nsum;
     std::vector<int> count;
     for (size_t i = 0; i < m; ++i) {
       const Eigen::Vector3f& q = out.plant_points[i];
-      const int64_t x = static_cast<int64_t>(std::floor(q.x() / o.voxel_m)) + (1 << 20);
-      const int64_t y = static_cast<int64_t>(std::floor(q.y() / o.voxel_m)) + (1 << 20);
-      const int64_t z = static_cast<int64_t>(std::floor(q.z() / o.voxel_m)) + (1 << 20);
-      auto [it, fresh] = cells.emplace((x << 42) | (y << 21) | z, static_cast<uint32_t>(sum.size()));
+      auto [it, fresh] = cells.emplace(VoxelKey::Of(q.x(), q.y(), q.z(), cells_per_m), static_cast<uint32_t>(sum.size()));
       if (fresh) {
         sum.emplace_back(Eigen::Vector3d::Zero());
         nsum.emplace_back(Eigen::Vector3d::Zero());
