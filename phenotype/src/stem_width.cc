@@ -69,6 +69,7 @@ void StemWidthOptions::Declare(OptionSet& s) {
   s.Add("lidar.half_length_m", &lidar_half_length_m, "row points used, ahead and behind the robot", GreaterThan(0.0));
   s.Add("lidar.min_points", &lidar_min_points, "fewest row points for a line fit", AtLeast(2));
   s.Add("lidar.huber_m", &lidar_huber_m, "Huber scale of the weighted robust line fit", GreaterThan(0.0));
+  s.Add("lidar.surface_fraction", &lidar_surface_fraction, "the row line lies this fraction of the stems' radius in front of their axes (pi/4: beams spread across a round stem)", InRange(0.0, 1.0));
   s.Add("sensors.encoder_max_gap_s", &encoder_max_gap_s, "a frame this far from an encoder reading has no speed", GreaterThan(0.0));
   s.Add("sensors.lidar_max_gap_s", &lidar_max_gap_s, "a frame this far from a LIDAR scan has no distance", GreaterThan(0.0));
   s.Add("max_depth_disagreement", &max_depth_disagreement, "flow and LIDAR depths must agree within this fraction", GreaterThan(0.0));
@@ -818,8 +819,11 @@ void RunStemWidth(const StemWidthRequest& request) {
         const double vx = per_frame_flow ? MedianFlowX(flow, at, o.flow_scale) : std::nan("");
         const double cosine = o.correct_view_angle ? std::cos(std::atan((u - cx) / fx)) : 1.0;
         const double k = det.wp_mean * cosine / fx;  // width per metre of depth
-        // Depth of the stem's axis: the sensors see its near surface, half a width closer.
-        const double surface = o.correct_surface_depth ? 1.0 / (1.0 - 0.5 * k) : 1.0;
+        // Depth of the stem's axis: the LIDAR's row line runs through the stems' near surfaces,
+        // on average lidar.surface_fraction (pi/4) of a half width in front of their axes. (The
+        // whole half width, as first written, put every depth ~0.9 % too far on the simulated
+        // plots: the fitted line lay 6.9-8.8 mm in front of the row's axes, not ~10.5.)
+        const double surface = o.correct_surface_depth ? 1.0 / (1.0 - 0.5 * o.lidar_surface_fraction * k) : 1.0;
         const double depth_flow = (*speed / cap.fps) / vx * fx;
         // Pixel velocity the encoder and LIDAR predict for a stem of this row.
         const double expected_vx = (*speed / cap.fps) * fx / (distance * surface);

@@ -98,6 +98,43 @@ StemWidthEvaluation EvaluateStemWidth(const fs::path& gt_dir, const fs::path& wo
         gt[fg.second].matches = 1;
       }
   };
+  // The reported travel can be off in scale by a per cent or two (encoder slip, the visual
+  // scale), 3-6 cm at the end of a 3 m plot, more than a match tolerance and about a stem
+  // spacing: started from scale 1, the matching below went wrong on one tuning plot when the
+  // travel was 1.3 % short (half of its stems "false"). So first the scale (within +-5 %) and
+  // offset under which most stems lie within 1.5 cm of a true stem.
+  {
+    int best = -1;
+    double best_scale = 1, best_offset = offset;
+    for (double s = 0.95; s <= 1.05 + 1e-9; s += 0.001) {
+      // Offset: the median nearest-stem residual (within 4 cm) at this scale, twice.
+      double o = offset;
+      for (int pass = 0; pass < 2; ++pass) {
+        std::vector<double> r;
+        for (const auto& f : found) {
+          double nearest = 1e9;
+          for (const auto& g : gt)
+            if (std::abs(g.x - (o + s * f.x)) < std::abs(nearest)) nearest = g.x - (o + s * f.x);
+          if (std::abs(nearest) < 0.04) r.push_back(nearest);
+        }
+        if (!r.empty()) o += stemwidth::Median(std::move(r));
+      }
+      int n = 0;
+      for (const auto& f : found)
+        for (const auto& g : gt)
+          if (std::abs(g.x - (o + s * f.x)) < 0.015) {
+            ++n;
+            break;
+          }
+      if (n > best) {
+        best = n;
+        best_scale = s;
+        best_offset = o;
+      }
+    }
+    scale = best_scale;
+    offset = best_offset;
+  }
   for (const double tolerance : {0.04, 0.025, 0.015}) {
     match(tolerance);
     double sx = 0, sy = 0, sxx = 0, sxy = 0;

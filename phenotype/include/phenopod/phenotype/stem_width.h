@@ -65,6 +65,11 @@ struct StemWidthOptions {
   double lidar_half_length_m = 1.5;  // along the row, ahead and behind
   int lidar_min_points = 15;
   double lidar_huber_m = 0.02;       // Huber scale of the robust fit
+  // Where the fitted row line lies in front of the stems' axes, as a fraction of their radius:
+  // beams spread evenly across a round stem hit it on average pi/4 of the radius in front of
+  // its axis (the mean of sqrt(1 - p^2) over the impact parameter p in [-1, 1]), not at its
+  // nearest point. correct.surface_depth adds this much of the half width to the LIDAR depth.
+  double lidar_surface_fraction = 0.785398;
   // Sensor coverage: a frame further than this from a reading has no sensor data.
   double encoder_max_gap_s = 0.45;
   double lidar_max_gap_s = 0.08;
