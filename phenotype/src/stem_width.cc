@@ -47,6 +47,7 @@ void StemWidthOptions::Declare(OptionSet& s) {
   s.Add("components.max_tilt_deg", &max_tilt_deg, "largest tilt of a stem component from vertical", InRange(0.0, 90.0));
   s.Add("lines", &lines, "horizontal lines the pixel width is read on (paper: N = 8)", AtLeast(1));
   s.Add("min_lines", &min_lines, "lines a detection must cross", AtLeast(1));
+  s.Add("lines_median", &lines_median, "a detection's pixel width is the median of its lines, not their mean (the paper)");
   s.Add("correct.morphology", &correct_morphology, "add back the width the dilate/erode pair removes");
   s.Add("correct.view_angle", &correct_view_angle, "scale widths by cos of the view angle off the optical axis");
   s.Add("correct.surface_depth", &correct_surface_depth, "LIDAR and flow see the stem surface: add the half width to the depth");
@@ -228,6 +229,21 @@ std::optional<double> LidarDistances::LateralAt(double t, double max_gap) const 
 
 namespace {
 
+// A detection's pixel width from its lines: their mean (the paper's mean(W_P)), or with
+// lines_median their median (the two middle ones averaged), NaN lines skipped. Why the median:
+// a leaf crossing a stem diagonally leaves its pieces with slanted ends, and a line through
+// such an end reads a fraction of the stem (15 px on a 47 px stem); the mean took it in.
+double LineWidth(const std::vector<double>& wp, bool median) {
+  std::vector<double> v;
+  for (const double w : wp)
+    if (!std::isnan(w)) v.push_back(w);
+  if (v.empty()) return std::nan("");
+  if (!median) return std::accumulate(v.begin(), v.end(), 0.0) / static_cast<double>(v.size());
+  std::sort(v.begin(), v.end());
+  const size_t h = v.size() / 2;
+  return v.size() % 2 ? v[h] : 0.5 * (v[h - 1] + v[h]);
+}
+
 // Stem candidates among the components of one band of the inverted edge mask (rows y0.. of a
 // window `rows` tall); boxes in window coordinates.
 void DetectInBand(const cv::Mat& band_mask, int y0, int rows, const StemWidthOptions& o, std::vector<Detection>* out) {
@@ -297,15 +313,8 @@ void DetectInBand(const cv::Mat& band_mask, int y0, int rows, const StemWidthOpt
       const int count = cv::countNonZero(hull_box.row(row - top));
       d.wp.push_back(count > 0 ? count + correction : std::nan(""));
     }
-    int valid = 0;
-    double sum = 0;
-    for (const double w : d.wp)
-      if (!std::isnan(w)) {
-        ++valid;
-        sum += w;
-      }
-    if (valid < 1) continue;
-    d.wp_mean = sum / valid;
+    d.wp_mean = LineWidth(d.wp, o.lines_median);
+    if (std::isnan(d.wp_mean)) continue;
     d.u = left + m.m10 / m.m00;
     d.v = y0 + top + m.m01 / m.m00;
     d.box.y += y0;
@@ -365,11 +374,7 @@ std::vector<Detection> DetectStems(const cv::Mat& window_gray, const StemWidthOp
         cv::bitwise_or(part, d.hull, part);
         m.hull = hull;
         m.box = box;
-        double sum = 0;
-        int valid = 0;
-        for (const double w : m.wp)
-          if (!std::isnan(w)) { sum += w; ++valid; }
-        m.wp_mean = sum / valid;
+        m.wp_mean = LineWidth(m.wp, o.lines_median);
         continue;
       }
     }

@@ -10,12 +10,13 @@ cd "$T"
 fails=0
 check() { if eval "$2"; then echo "ok   $1"; else echo "FAIL $1"; fails=$((fails + 1)); fi; }
 # Regression bounds for this 1 m pass (17 stems), set just under what the method measured
-# (LIDAR 98.8 %, flow 97.0 %, 16 of 17 found, 0 double counts; the round before: 99.0 %, 99.3 %,
+# (LIDAR 99.9 %, flow 98.0 %, 16 of 17 found, 0 double counts; the round before: 98.8 %, 97.0 %,
+# 16 of 17, 0; before that: 99.0 %, 99.3 %,
 # 17 of 17, 1; before the edge cut, solidity filter, 21 px dilation and track merging: 92.5 %,
 # 90.8 %, 16 of 17, 2): they catch a regression, they are not the targets (98 % / 95 % /
 # 90 % / 0 double counts, which scripts/eval-stem-width checks on held-out 3 m plots).
-MIN_MATCH_LIDAR=97
-MIN_MATCH_FLOW=97
+MIN_MATCH_LIDAR=99
+MIN_MATCH_FLOW=97.5
 MIN_FOUND_PCT=94
 MAX_DOUBLE_COUNTS=0
 

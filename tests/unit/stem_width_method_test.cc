@@ -76,6 +76,36 @@ TEST(StemWidthForeground, OneStemItsWidthOnEightLines) {
   }
 }
 
+// A 10 mm stem at 30 cm is ~18 px: the paper's 25 px dilation (and the 21 px one before)
+// closes its interior, the default 15 px keeps it at its width.
+TEST(StemWidthForeground, ThinStemSurvivesTheDefaultDilationOnly) {
+  StemWidthOptions o;
+  cv::Mat hull;
+  const auto found = DetectStems(StemWindow(18, 70), o, &hull);
+  ASSERT_EQ(found.size(), 1u);
+  EXPECT_NEAR(found[0].wp_mean, 18, kPixelWidthTolerancePx);
+  for (const int paper_like : {21, 25}) {
+    StemWidthOptions wide;
+    wide.dilate_width = paper_like;
+    wide.erode_size = 15;
+    EXPECT_TRUE(DetectStems(StemWindow(18, 70), wide, &hull).empty()) << paper_like;
+  }
+}
+
+// The median of the lines: a piece whose slanted end (cut by a crossing leaf) crosses one line
+// at a fraction of the stem still reads the stem's width.
+TEST(StemWidthForeground, SlantedCutEndDoesNotNarrowTheWidth) {
+  cv::Mat img = StemWindow(40, 70);
+  // A smooth blade across the stem's top rising steeply to the right: lines 1-2 cross it.
+  const std::vector<std::vector<cv::Point>> leaf{{{0, 0}, {191, 0}, {191, 60}, {0, 160}}};
+  cv::fillPoly(img, leaf, cv::Scalar(150));
+  StemWidthOptions o;
+  cv::Mat hull;
+  const auto found = DetectStems(img, o, &hull);
+  ASSERT_EQ(found.size(), 1u);
+  EXPECT_NEAR(found[0].wp_mean, 40, kPixelWidthTolerancePx);
+}
+
 TEST(StemWidthForeground, WithoutTheCorrectionTheMorphologyNarrowsTheStem) {
   StemWidthOptions o;
   o.correct_morphology = false;

@@ -21,11 +21,16 @@ struct StemWidthOptions {
   int window_x = 0, window_y = 0, window_width = 192, window_height = 0;
   // Foreground (paper 3.1): Canny, dilate, erode, invert; tuned per crop.
   double canny_low = 40, canny_high = 120;
-  // The paper dilates by 25x3; 21 here: the dilation must be narrower than the thinnest stem in
-  // pixels (a 25 px one erases stems under ~25 px, 13 mm at 30 cm, and the plot mean reads high
-  // by selection). Tuned on simulated seeds 201-203 (docs/stem-width.md).
-  int dilate_width = 21, dilate_height = 3;
-  int erode_size = 15;                        // the paper's 15x15
+  // The paper dilates by 25x3 and erodes by 15x15. The dilation erases every stem narrower than
+  // itself in pixels (25 px: 13.5 mm at 30 cm; the 21 px of the round before still lost the
+  // 9-11 mm stems, and the plot means read up to 7 % high by selection), so 15 x 3 and 9 x 9:
+  // the same 6 px difference (correct.morphology adds it back), stems down to ~8 mm kept. The
+  // smaller erosion also widens less: the square's dilation of the white interior takes the
+  // widest of its rows along a leaning or rippled edge (pixel widths +0.9 % with 21/15, -0.3 %
+  // with 15/9 against the true row depth). 17/11 and 13/7 measured worse (docs/stem-width.md).
+  // Chosen on simulated tuning seeds 201-206.
+  int dilate_width = 15, dilate_height = 3;
+  int erode_size = 9;
   int min_area_px = 3000;                     // component size (over the whole window height)
   int bands = 3;                              // components are found per horizontal band
   // Cut the inverted mask along the raw Canny edges (dilated by cut_edges_px) before labelling:
@@ -40,6 +45,9 @@ struct StemWidthOptions {
   double max_tilt_deg = 28;
   int lines = 8;                              // N horizontal lines
   int min_lines = 2;                          // a detection needs this many lines across it
+  // The median of a detection's line widths instead of the paper's mean: a line through the
+  // slanted end of a piece that a crossing leaf cut off reads a fraction of the stem.
+  bool lines_median = true;
   // Corrections the paper does not make (docs/stem-width.md says why and how much).
   bool correct_morphology = true;   // add back the (dilate_width - erode_size) px the morphology eats
   bool correct_view_angle = true;   // silhouettes off the optical axis look 1/cos wider
