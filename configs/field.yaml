@@ -26,13 +26,15 @@ phenotype:
   leaves:
     normal_angle_deg: 30
     curvature_max: 0.1
-  # `phenotype stem-width` (docs/stem-width.md): the paper's per-crop tuning for sorghum.
+  # `phenotype stem-width` (docs/stem-width.md): sorghum. The paper's tuning was 25x3 / 15x15 and
+  # 40 deg; its 25 px dilation erases stems under ~13 mm at 30 cm (plot means read high) and 40
+  # deg lets hanging leaves through, so these are the defaults chosen on the simulated plots.
   stem_width:
     camera: side
     window: {x: 0, width: 192}
-    dilate: {width: 25, height: 3}
-    erode: {size: 15}
-    components: {min_area_px: 3000, min_eccentricity: 0.8, max_tilt_deg: 40}
+    dilate: {width: 15, height: 3}
+    erode: {size: 9}
+    components: {min_area_px: 3000, min_eccentricity: 0.8, max_tilt_deg: 28}
     lines: 8
 simulate:
   # Field sorghum at mid-season; `simulate --preset field` starts from this section.
