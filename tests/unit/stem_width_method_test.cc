@@ -96,8 +96,9 @@ TEST(StemWidthForeground, ThinStemSurvivesTheDefaultDilationOnly) {
 // at a fraction of the stem still reads the stem's width.
 TEST(StemWidthForeground, SlantedCutEndDoesNotNarrowTheWidth) {
   cv::Mat img = StemWindow(40, 70);
-  // A smooth blade across the stem's top rising steeply to the right: lines 1-2 cross it.
-  const std::vector<std::vector<cv::Point>> leaf{{{0, 0}, {191, 0}, {191, 60}, {0, 160}}};
+  // A smooth blade over the stem's top whose lower edge runs at 45 deg (y = x): line 2 (row 90)
+  // crosses the stem's piece where the edge cuts it, at about half the stem's width.
+  const std::vector<std::vector<cv::Point>> leaf{{{0, 0}, {191, 0}, {191, 191}}};
   cv::fillPoly(img, leaf, cv::Scalar(150));
   StemWidthOptions o;
   cv::Mat hull;
