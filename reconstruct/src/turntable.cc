@@ -9,6 +9,7 @@
 #include <pcl/registration/warp_point_rigid_3d.h>
 
 #include <Eigen/Geometry>
+#include <Eigen/SVD>
 #include <algorithm>
 #include <bit>
 #include <tuple>
@@ -80,13 +81,24 @@ Cloud::Ptr FrameCloud(const RgbdFrame& f, const Eigen::Matrix4d& world_from_came
     for (int col = 1; col + 1 < f.width; ++col) {
       const size_t i = static_cast<size_t>(row) * f.width + col;
       if (!f.Valid(i) || f.z[i] < o.min_depth_m || f.z[i] > o.max_depth_m) continue;
-      const size_t l = i - 1, rr = i + 1, u = i - f.width, d = i + f.width;
-      if (!f.Valid(l) || !f.Valid(rr) || !f.Valid(u) || !f.Valid(d)) continue;
       const Eigen::Vector3d p = at(row, col);
-      const Eigen::Vector3d across = at(row, col + 1) - at(row, col - 1);
-      const Eigen::Vector3d down = at(row + 1, col) - at(row - 1, col);
-      // Neighbours across a depth jump give a meaningless normal: skip such pixels.
-      if (across.norm() > 0.05 * p.z() || down.norm() > 0.05 * p.z()) continue;
+      // A thin stem is only a few pixels wide at turntable distance, and the sensor drops its
+      // edge pixels, so a central difference (both neighbours valid) would lose most of it.
+      // Fall back to a one-sided difference where one neighbour is missing or across a depth
+      // jump (such a neighbour gives a meaningless normal).
+      const double jump = 0.05 * p.z();
+      auto tangent = [&](int dr, int dc, Eigen::Vector3d& out) {
+        const size_t before = i - static_cast<size_t>(dr * f.width + dc), after = i + static_cast<size_t>(dr * f.width + dc);
+        const bool has_before = f.Valid(before) && (at(row - dr, col - dc) - p).norm() <= jump;
+        const bool has_after = f.Valid(after) && (at(row + dr, col + dc) - p).norm() <= jump;
+        if (has_before && has_after) out = at(row + dr, col + dc) - at(row - dr, col - dc);
+        else if (has_after) out = at(row + dr, col + dc) - p;
+        else if (has_before) out = p - at(row - dr, col - dc);
+        else return false;
+        return true;
+      };
+      Eigen::Vector3d across, down;
+      if (!tangent(0, 1, across) || !tangent(1, 0, down)) continue;
       Eigen::Vector3d n = across.cross(down);
       if (n.norm() < 1e-12) continue;
       n.normalize();
@@ -203,7 +215,12 @@ TurntableResult FuseTurntable(const Scan& scan, const TurntableOptions& o) {
       spdlog::warn("turntable frame {}: {}; skipped", report.capture, report.note);
       continue;
     }
-    const Eigen::Matrix4d correction = icp.getFinalTransformation().cast<double>();
+    // PCL accumulates the transform in float: its rotation is orthonormal only to ~1e-6, and
+    // the frame poses must be rigid (SparseImage refuses a scale or shear), so project it back
+    // onto a rotation.
+    Eigen::Matrix4d correction = icp.getFinalTransformation().cast<double>();
+    const Eigen::JacobiSVD<Eigen::Matrix3d> svd(correction.topLeftCorner<3, 3>(), Eigen::ComputeFullU | Eigen::ComputeFullV);
+    correction.topLeftCorner<3, 3>() = svd.matrixU() * svd.matrixV().transpose();
     report.registered = true;
     report.icp_fitness_m2 = icp.getFitnessScore(o.icp_max_distance_m);
     report.correction_deg = Eigen::AngleAxisd(Eigen::Matrix3d(correction.topLeftCorner<3, 3>())).angle() * 180.0 / kPi;

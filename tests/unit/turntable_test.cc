@@ -11,6 +11,7 @@
 
 #include "phenopod/core/error.h"
 #include "phenopod/core/geometry.h"
+#include "phenopod/core/labels.h"
 #include "phenopod/core/pcd.h"
 #include "phenopod/core/ply.h"
 #include "phenopod/core/scan.h"
@@ -75,6 +76,28 @@ TEST(Turntable, FusesFramesOntoTheTrueSurface) {
   EXPECT_GE(figures[0].plant_completeness, kMinPlantCompleteness5mm);
   for (const char* c : {"x", "y", "z", "nx", "ny", "nz", "red", "green", "blue", "views", "confidence"})
     EXPECT_TRUE(result.cloud.Has(c)) << c;
+}
+
+// A greenhouse stem is 6-16 mm thick, 4-9 pixels at the camera's 1.1 m, and the sensor drops
+// pixels at its silhouette edges; normals from central differences alone (both pixel neighbours
+// valid) kept only the stem's middle. Seed 9001 has a thin stem; its stem completeness at 5 mm
+// was 0.572 with central differences only, and is 0.999 with the one-sided fallback (seed 5's
+// thicker stem: 0.962 and 1.000).
+constexpr double kMinStemCompleteness5mm = 0.95;
+
+TEST(Turntable, KeepsThinStems) {
+  TempDir dir;
+  const fs::path folder = MakeTurntableScan(dir.path(), 9001);
+  const TurntableResult result = FuseTurntable(LoadScan(folder), TurntableOptions{});
+  PlyCloud stem_gt = ReadPly(folder / "gt" / "points.ply");
+  const auto& label = stem_gt.Column("label").values;
+  std::vector<bool> keep(label.size());
+  for (size_t i = 0; i < label.size(); ++i) keep[i] = label[i] == LabelValue(Label::kStem);
+  stem_gt.KeepRows(keep);
+  ASSERT_GT(stem_gt.size(), 100u);
+  // Every gt point is stem, so the plant completeness is the stem's.
+  const double completeness = EvaluateCloud(result.cloud, stem_gt, {0.005}, TurntableSim().gt_point_spacing_m)[0].plant_completeness;
+  EXPECT_GE(completeness, kMinStemCompleteness5mm);
 }
 
 // Stop angles 2 deg off their nominal values: ICP with the turntable motion model must bring
