@@ -5,6 +5,7 @@
 // judged by the view that shows it whole; a plant cut by the edge keeps its label because the
 // next frames show it large at the predicted position.
 #include <Eigen/LU>
+#include <immintrin.h>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -20,7 +21,7 @@ namespace {
 
 struct Component {
   std::vector<int32_t> pixels;
-  std::vector<Eigen::Vector4f> points;  // homogeneous camera-frame points of the pixels
+  std::vector<float> x, y, z;           // camera-frame points of the pixels (SoA for LinkAvx2)
   double area_m2 = 0;
 };
 
@@ -32,6 +33,172 @@ struct FrameComponents {
 int Find(std::vector<int>& parent, int a) {
   while (parent[static_cast<size_t>(a)] != a) a = parent[static_cast<size_t>(a)] = parent[static_cast<size_t>(parent[static_cast<size_t>(a)])];
   return a;
+}
+
+
+// A component's points moved into frame g of the span and projected (the links below): counts
+// in hits[label of g] the points that land at g's measured depth; returns how many project
+// inside g.
+struct LinkInto {
+  const float* x;            // the component's camera-frame points (SoA), count of them
+  const float* y;
+  const float* z;
+  size_t count;
+  float m[3][4];             // g_from_f, rows x, y, z
+  double fx, fy, cx, cy;
+  int width, height;         // frame g
+  float tol;
+  const uint8_t* valid;      // frame g
+  const float* zg;
+  const int32_t* labels;     // frame g's component labels
+  int* hits;
+};
+
+// The scalar kernel, the reference: Eigen's 4x4 product in float, the pinhole in double.
+int LinkScalar(const LinkInto& t) {
+  Eigen::Matrix4f m = Eigen::Matrix4f::Identity();
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 4; ++c) m(r, c) = t.m[r][c];
+  int inside = 0;
+  for (size_t e = 0; e < t.count; ++e) {
+    const Eigen::Vector4f q = m * Eigen::Vector4f(t.x[e], t.y[e], t.z[e], 1.0f);
+    if (!(q.z() > 0)) continue;
+    const double u = t.fx * q.x() / q.z() + t.cx, v = t.fy * q.y() / q.z() + t.cy;
+    if (!(u >= 0 && v >= 0 && u < t.width && v < t.height)) continue;
+    ++inside;
+    const size_t j = static_cast<size_t>(static_cast<int>(v)) * t.width + static_cast<size_t>(static_cast<int>(u));
+    if (!t.valid[j] || !(std::abs(t.zg[j] - q.z()) <= t.tol)) continue;
+    ++t.hits[static_cast<size_t>(t.labels[j])];
+  }
+  return inside;
+}
+
+// Eight points at a time (AVX2, chosen at run time): the product as VoteAvx2, the pinhole in
+// double four lanes at a time (the same operations as LinkScalar); the lookups in frame g stay
+// scalar for the points that fall inside. The scalar loop's dependent double divisions were
+// most of the across-frame time. Measured (bench-tof, thread CPU time, same run): across-frame
+// steps per frame broccoli 0.79 -> 0.30 ms, green bean 1.90 -> 0.62 ms.
+__attribute__((target("avx2"))) int LinkAvx2(const LinkInto& t) {
+  __m256 m[3][4];
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 4; ++c) m[r][c] = _mm256_set1_ps(t.m[r][c]);
+  const __m256d fx = _mm256_set1_pd(t.fx), fy = _mm256_set1_pd(t.fy), cx = _mm256_set1_pd(t.cx), cy = _mm256_set1_pd(t.cy);
+  const __m256d zero = _mm256_setzero_pd(), wg = _mm256_set1_pd(t.width), hg = _mm256_set1_pd(t.height);
+  alignas(32) int32_t js[8];
+  alignas(32) float qz[8];
+  int inside = 0;
+  size_t e = 0;
+  for (; e + 8 <= t.count; e += 8) {
+    const __m256 px = _mm256_loadu_ps(t.x + e), py = _mm256_loadu_ps(t.y + e), pz = _mm256_loadu_ps(t.z + e);
+    __m256 q[3];
+    for (int r = 0; r < 3; ++r)
+      q[r] = _mm256_add_ps(_mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(m[r][0], px), _mm256_mul_ps(m[r][1], py)), _mm256_mul_ps(m[r][2], pz)),
+                           m[r][3]);
+    int mask = 0;
+    for (int h = 0; h < 2; ++h) {
+      const __m256d qx = _mm256_cvtps_pd(h ? _mm256_extractf128_ps(q[0], 1) : _mm256_castps256_ps128(q[0]));
+      const __m256d qy = _mm256_cvtps_pd(h ? _mm256_extractf128_ps(q[1], 1) : _mm256_castps256_ps128(q[1]));
+      const __m256d qzd = _mm256_cvtps_pd(h ? _mm256_extractf128_ps(q[2], 1) : _mm256_castps256_ps128(q[2]));
+      const __m256d u = _mm256_add_pd(_mm256_div_pd(_mm256_mul_pd(fx, qx), qzd), cx);
+      const __m256d v = _mm256_add_pd(_mm256_div_pd(_mm256_mul_pd(fy, qy), qzd), cy);
+      __m256d in = _mm256_cmp_pd(qzd, zero, _CMP_GT_OQ);
+      in = _mm256_and_pd(in, _mm256_and_pd(_mm256_cmp_pd(u, zero, _CMP_GE_OQ), _mm256_cmp_pd(v, zero, _CMP_GE_OQ)));
+      in = _mm256_and_pd(in, _mm256_and_pd(_mm256_cmp_pd(u, wg, _CMP_LT_OQ), _mm256_cmp_pd(v, hg, _CMP_LT_OQ)));
+      mask |= _mm256_movemask_pd(in) << (4 * h);
+      // Truncation of lanes outside the frame may give anything: they are not read.
+      const __m128i j = _mm_add_epi32(_mm_mullo_epi32(_mm256_cvttpd_epi32(v), _mm_set1_epi32(t.width)), _mm256_cvttpd_epi32(u));
+      _mm_store_si128(reinterpret_cast<__m128i*>(js + 4 * h), j);
+    }
+    if (!mask) continue;
+    _mm256_store_ps(qz, q[2]);
+    inside += __builtin_popcount(static_cast<unsigned>(mask));
+    for (int b = 0; b < 8; ++b) {
+      if (!((mask >> b) & 1)) continue;
+      const size_t j = static_cast<size_t>(js[b]);
+      if (!t.valid[j] || !(std::abs(t.zg[j] - qz[b]) <= t.tol)) continue;
+      ++t.hits[static_cast<size_t>(t.labels[j])];
+    }
+  }
+  LinkInto rest = t;
+  rest.x += e, rest.y += e, rest.z += e, rest.count -= e;
+  return inside + LinkScalar(rest);
+}
+
+// One frame's voters projected into another frame g of the span (the pixel vote below).
+struct VoteInto {
+  const float* x;            // the voters' camera-frame points (SoA), count of them
+  const float* y;
+  const float* z;
+  size_t count;
+  float m[3][4];             // g_from_f, rows x, y, z
+  float fx, fy, cx, cy, tol, width, height;
+  int stride;                // frame g's width, pixels
+  const uint8_t* labels;     // frame g's labels, 0 where invalid
+  const float* zg;           // frame g's depths
+  uint8_t* views;            // per voter: views that see it (added to)
+  uint8_t* crop_views;       // ... that call it crop
+};
+
+// The scalar kernel, the reference: Eigen's 4x4 product, then the pinhole.
+void VoteScalar(const VoteInto& t) {
+  Eigen::Matrix4f m = Eigen::Matrix4f::Identity();
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 4; ++c) m(r, c) = t.m[r][c];
+  for (size_t e = 0; e < t.count; ++e) {
+    const Eigen::Vector4f q = m * Eigen::Vector4f(t.x[e], t.y[e], t.z[e], 1.0f);
+    if (!(q.z() > 0)) continue;
+    const float u = t.fx * q.x() / q.z() + t.cx;
+    const float v = t.fy * q.y() / q.z() + t.cy;
+    if (!(u >= 0 && v >= 0 && u < t.width && v < t.height)) continue;
+    const size_t j = static_cast<size_t>(static_cast<int>(v)) * t.stride + static_cast<size_t>(static_cast<int>(u));
+    if (t.labels[j] == 0 || !(std::abs(t.zg[j] - q.z()) <= t.tol)) continue;
+    ++t.views[e];
+    t.crop_views[e] += t.labels[j] == 6;
+  }
+}
+
+// Eight voters at a time (AVX2, chosen at run time): the same float operations in the same
+// order as Eigen's product (((m0 x + m1 y) + m2 z) + m3, no FMA) and the pinhole above, so the
+// same votes; the frame-g lookups are masked gathers. Measured: the vote step of the green-bean
+// bench pass 1.1 -> 0.3 ms per frame (thread CPU time, same run).
+__attribute__((target("avx2"))) void VoteAvx2(const VoteInto& t) {
+  __m256 m[3][4];
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 4; ++c) m[r][c] = _mm256_set1_ps(t.m[r][c]);
+  const __m256 fx = _mm256_set1_ps(t.fx), fy = _mm256_set1_ps(t.fy), cx = _mm256_set1_ps(t.cx), cy = _mm256_set1_ps(t.cy);
+  const __m256 zero = _mm256_setzero_ps(), wg = _mm256_set1_ps(t.width), hg = _mm256_set1_ps(t.height);
+  const __m256 tol = _mm256_set1_ps(t.tol), abs_mask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
+  const __m256i stride = _mm256_set1_epi32(t.stride), byte = _mm256_set1_epi32(0xff), six = _mm256_set1_epi32(6);
+  const int* lab32 = reinterpret_cast<const int*>(t.labels);  // 4-byte reads: the label array is padded
+  size_t e = 0;
+  for (; e + 8 <= t.count; e += 8) {
+    const __m256 px = _mm256_loadu_ps(t.x + e), py = _mm256_loadu_ps(t.y + e), pz = _mm256_loadu_ps(t.z + e);
+    __m256 q[3];
+    for (int r = 0; r < 3; ++r)
+      q[r] = _mm256_add_ps(_mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(m[r][0], px), _mm256_mul_ps(m[r][1], py)), _mm256_mul_ps(m[r][2], pz)),
+                           m[r][3]);
+    const __m256 u = _mm256_add_ps(_mm256_div_ps(_mm256_mul_ps(fx, q[0]), q[2]), cx);
+    const __m256 v = _mm256_add_ps(_mm256_div_ps(_mm256_mul_ps(fy, q[1]), q[2]), cy);
+    __m256 in = _mm256_cmp_ps(q[2], zero, _CMP_GT_OQ);
+    in = _mm256_and_ps(in, _mm256_and_ps(_mm256_cmp_ps(u, zero, _CMP_GE_OQ), _mm256_cmp_ps(v, zero, _CMP_GE_OQ)));
+    in = _mm256_and_ps(in, _mm256_and_ps(_mm256_cmp_ps(u, wg, _CMP_LT_OQ), _mm256_cmp_ps(v, hg, _CMP_LT_OQ)));
+    if (_mm256_testz_ps(in, in)) continue;
+    const __m256i j = _mm256_add_epi32(_mm256_mullo_epi32(_mm256_cvttps_epi32(v), stride), _mm256_cvttps_epi32(u));
+    const __m256i lab = _mm256_and_si256(_mm256_mask_i32gather_epi32(_mm256_setzero_si256(), lab32, j, _mm256_castps_si256(in), 1), byte);
+    const __m256 zj = _mm256_mask_i32gather_ps(zero, t.zg, j, in, 4);
+    __m256i hit = _mm256_and_si256(_mm256_castps_si256(in), _mm256_xor_si256(_mm256_cmpeq_epi32(lab, _mm256_setzero_si256()), _mm256_set1_epi32(-1)));
+    hit = _mm256_and_si256(hit, _mm256_castps_si256(_mm256_cmp_ps(_mm256_and_ps(_mm256_sub_ps(zj, q[2]), abs_mask), tol, _CMP_LE_OQ)));
+    const int hits = _mm256_movemask_ps(_mm256_castsi256_ps(hit));
+    if (!hits) continue;
+    const int crops = hits & _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(lab, six)));
+    for (int b = 0; b < 8; ++b) {
+      t.views[e + b] += (hits >> b) & 1;
+      t.crop_views[e + b] += (crops >> b) & 1;
+    }
+  }
+  VoteInto rest = t;
+  rest.x += e, rest.y += e, rest.z += e, rest.count -= e, rest.views += e, rest.crop_views += e;
+  VoteScalar(rest);
 }
 
 }  // namespace
@@ -71,9 +238,12 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
       Component comp;
       comp.pixels = std::move(px[static_cast<size_t>(c)]);
       for (int32_t i : comp.pixels) comp.area_m2 += TopViewArea(fr, static_cast<size_t>(i), up, k.fx);
-      comp.points.reserve(comp.pixels.size());
-      for (int32_t i : comp.pixels)
-        comp.points.emplace_back(fr.x[static_cast<size_t>(i)], fr.y[static_cast<size_t>(i)], fr.z[static_cast<size_t>(i)], 1.0f);
+      comp.x.reserve(comp.pixels.size()), comp.y.reserve(comp.pixels.size()), comp.z.reserve(comp.pixels.size());
+      for (int32_t i : comp.pixels) {
+        comp.x.push_back(fr.x[static_cast<size_t>(i)]);
+        comp.y.push_back(fr.y[static_cast<size_t>(i)]);
+        comp.z.push_back(fr.z[static_cast<size_t>(i)]);
+      }
       fc[f].comps.push_back(std::move(comp));
       renumber[static_cast<size_t>(c)] = static_cast<int32_t>(fc[f].comps.size());
     }
@@ -93,6 +263,7 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
   // and those that do (a link).
   std::vector<int> seen(static_cast<size_t>(nodes), 0), confirmed(static_cast<size_t>(nodes), 0);
   const size_t span = static_cast<size_t>(o.track_frames);
+  const bool avx2 = __builtin_cpu_supports("avx2");
   for (size_t f = 0; f < nf; ++f) {
     for (size_t g = f > span ? f - span : 0; g < nf && g <= f + span; ++g) {
       if (g == f) continue;
@@ -101,19 +272,12 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
       const int32_t* lg = fg.size() ? fc[g].labels.ptr<int32_t>(0) : nullptr;
       for (size_t c = 0; c < fc[f].comps.size(); ++c) {
         hits.assign(fc[g].comps.size() + 1, 0);
-        int inside = 0;
-        const uint8_t* vg = fg.valid.data();
-        const float* zg = fg.z.data();
-        for (const Eigen::Vector4f& p : fc[f].comps[c].points) {
-          const Eigen::Vector4f q = m * p;
-          if (!(q.z() > 0)) continue;
-          const double u = k.fx * q.x() / q.z() + k.cx, v = k.fy * q.y() / q.z() + k.cy;
-          if (!(u >= 0 && v >= 0 && u < fg.width && v < fg.height)) continue;
-          ++inside;
-          const size_t j = static_cast<size_t>(static_cast<int>(v)) * fg.width + static_cast<size_t>(static_cast<int>(u));
-          if (!vg[j] || !(std::abs(zg[j] - q.z()) <= tol)) continue;
-          ++hits[static_cast<size_t>(lg[j])];
-        }
+        const Component& comp = fc[f].comps[c];
+        LinkInto t{comp.x.data(), comp.y.data(), comp.z.data(), comp.x.size(), {}, k.fx, k.fy, k.cx, k.cy, fg.width, fg.height, tol,
+                   fg.valid.data(), fg.z.data(), lg, hits.data()};
+        for (int r = 0; r < 3; ++r)
+          for (int cc = 0; cc < 4; ++cc) t.m[r][cc] = m(r, cc);
+        const int inside = avx2 ? LinkAvx2(t) : LinkScalar(t);
         if (inside == 0) continue;
         const size_t node = static_cast<size_t>(base[f]) + c;
         const bool expected = inside >= 0.5 * fc[f].comps[c].pixels.size();
@@ -175,16 +339,21 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
   // passes the seed rules in only some of the ~8 frames that show it is recovered in the rest,
   // and a pixel that only one view calls crop is dropped.
   if (vote <= 0) return summary;
+  // Padded by 3 bytes: the AVX2 kernel reads labels 4 bytes at a time.
   std::vector<std::vector<uint8_t>> snapshot(nf);
-  for (size_t f = 0; f < nf; ++f) snapshot[f] = pass[f].result->labels;
+  for (size_t f = 0; f < nf; ++f) {
+    snapshot[f] = pass[f].result->labels;
+    snapshot[f].resize(snapshot[f].size() + 3, 0);
+  }
   // Invalid pixels read as unlabelled (0), so one test covers both (no per-pass copy of the
   // depths: fresh multi-megabyte arrays cost page faults).
   for (size_t f = 0; f < nf; ++f)
-    for (size_t i = 0; i < snapshot[f].size(); ++i)
+    for (size_t i = 0; i < pass[f].frame->size(); ++i)
       if (!pass[f].frame->valid[i]) snapshot[f][i] = 0;
   std::vector<uint8_t> views, crop_views;
   std::vector<int32_t> voters;           // the pixels that take part, in pixel order
-  std::vector<Eigen::Vector4f> points;   // ... and their homogeneous camera-frame points
+  std::vector<float> vx, vy, vz;         // ... their camera-frame points
+  std::vector<uint8_t> voter_views, voter_crop_views;
   for (size_t f = 0; f < nf; ++f) {
     const Frame& fr = *pass[f].frame;
     FrameResult& res = *pass[f].result;
@@ -192,36 +361,32 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
     views.assign(n, 0);
     crop_views.assign(n, 0);
     voters.clear();
-    points.clear();
+    vx.clear(), vy.clear(), vz.clear();
     for (size_t i = 0; i < n; ++i)
       if (fr.valid[i] && snapshot[f][i] != 0) {
         views[i] = 1, crop_views[i] = snapshot[f][i] == 6;
         if (res.height_m[i] >= o.min_crop_height_m) {
           voters.push_back(static_cast<int32_t>(i));
-          points.emplace_back(fr.x[i], fr.y[i], fr.z[i], 1.0f);
+          vx.push_back(fr.x[i]), vy.push_back(fr.y[i]), vz.push_back(fr.z[i]);
         }
       }
-    const float fx = static_cast<float>(k.fx), fy = static_cast<float>(k.fy);
-    const float cx = static_cast<float>(k.cx), cy = static_cast<float>(k.cy);
+    voter_views.assign(voters.size(), 0);
+    voter_crop_views.assign(voters.size(), 0);
     for (size_t g = f > span ? f - span : 0; g < nf && g <= f + span; ++g) {
       if (g == f) continue;
       const Frame& fg = *pass[g].frame;
       const Eigen::Matrix4f m = (pass[g].pose.inverse() * pass[f].pose).cast<float>();
-      const uint8_t* lg = snapshot[g].data();
-      const float* zg = fg.z.data();
-      const float wg = static_cast<float>(fg.width), hg = static_cast<float>(fg.height);
-      for (size_t e = 0; e < voters.size(); ++e) {
-        const Eigen::Vector4f q = m * points[e];
-        if (!(q.z() > 0)) continue;
-        const float u = fx * q.x() / q.z() + cx;
-        const float v = fy * q.y() / q.z() + cy;
-        if (!(u >= 0 && v >= 0 && u < wg && v < hg)) continue;
-        const size_t j = static_cast<size_t>(static_cast<int>(v)) * fg.width + static_cast<size_t>(static_cast<int>(u));
-        if (lg[j] == 0 || !(std::abs(zg[j] - q.z()) <= tol)) continue;
-        const size_t i = static_cast<size_t>(voters[e]);
-        ++views[i];
-        crop_views[i] += lg[j] == 6;
-      }
+      VoteInto t{vx.data(), vy.data(), vz.data(), voters.size(), {}, static_cast<float>(k.fx), static_cast<float>(k.fy),
+                 static_cast<float>(k.cx), static_cast<float>(k.cy), tol, static_cast<float>(fg.width), static_cast<float>(fg.height),
+                 fg.width, snapshot[g].data(), fg.z.data(), voter_views.data(), voter_crop_views.data()};
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 4; ++c) t.m[r][c] = m(r, c);
+      if (avx2) VoteAvx2(t);
+      else VoteScalar(t);
+    }
+    for (size_t e = 0; e < voters.size(); ++e) {
+      views[static_cast<size_t>(voters[e])] += voter_views[e];
+      crop_views[static_cast<size_t>(voters[e])] += voter_crop_views[e];
     }
     for (size_t i = 0; i < n; ++i) {
       if (!views[i]) continue;
