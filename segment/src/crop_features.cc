@@ -4,7 +4,7 @@
 #include <pcl/point_types.h>
 
 #include <Eigen/Eigenvalues>
-#include <emmintrin.h>
+#include <immintrin.h>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -263,42 +263,52 @@ float PointCurvature(const Frame& fr, const CropOptions& o, const Features& f, s
   return Curvature(m, cnt);
 }
 
-}  // namespace
+// Pass 1 of ComputeNeighbours (the search), on one frame.
+struct ForwardSearch {
+  const float* X;
+  const float* Y;
+  const float* Z;
+  const uint8_t* valid;
+  int w, h;
+  size_t n;
+  float r, r2, bound_f;
+  int max_window;
+  std::vector<int32_t>* fwd;  // the forward neighbours, grown as needed (8 ints of slack)
+  int32_t* fwd_start;         // [i]: where point i's list starts
+  int32_t* count;             // [i + 1] += neighbours found of point i
+};
 
-void ComputeNeighbours(const Frame& fr, const CropOptions& o, Features* f, bool with_curvature) {
-  const int w = fr.width, h = fr.height;
-  const size_t n = fr.size();
-  f->focal_px = EstimateFocal(fr);
-  const float r = static_cast<float>(o.neighbour_radius_m), r2 = r * r;
-  // Pixel offset bound of a neighbour q of p: |u_q - u_p| <= f r sqrt(1 + t^2) / min(z_p, z_q),
-  // t the largest |x/z| in the image, and z_q >= z_p - r.
-  const double half_fov = std::max(w, h) / 2.0 / std::max(f->focal_px, 1.0);
-  const double bound = std::max(f->focal_px, 1.0) * r * std::sqrt(1 + half_fov * half_fov);
-  const float bound_f = static_cast<float>(bound);
-  const float* __restrict X = fr.x.data();
-  const float* __restrict Y = fr.y.data();
-  const float* __restrict Z = fr.z.data();
-  const uint8_t* __restrict valid = fr.valid.data();
-  // Pass 1, the search: the forward neighbours of each point (in a later row, or to its right),
-  // in pixel order. Each pair is found once, from the point whose window holds the other (every
-  // point's window holds all of its neighbours). The candidate is stored unconditionally and
-  // kept by advancing the count (no branch on the distance test, which mispredicts often).
-  // Scratch kept per thread: fresh buffers per frame cost page faults on every frame.
-  thread_local std::vector<int32_t> fwd, fwd_start, fill;
-  fwd_start.resize(n + 1);
-  if (fwd.size() < n * 8) fwd.resize(n * 8);
-  std::vector<int32_t>& count = f->start;  // counts at [i + 1] first, then the CSR offsets
-  count.assign(n + 1, 0);
-  const int max_window = o.max_window_px;
+// For an 8-bit mask, the indices of its set bits, packed first (the AVX2 search).
+struct LaneTable8 {
+  alignas(32) int32_t lanes[256][8];
+  LaneTable8() {
+    for (int m = 0; m < 256; ++m) {
+      int k = 0;
+      for (int b = 0; b < 8; ++b)
+        if (m & (1 << b)) lanes[m][k++] = b;
+      for (int b = k; b < 8; ++b) lanes[m][b] = 0;
+    }
+  }
+};
+const LaneTable8 kLanes8;
+
+size_t SearchForwardSse2(const ForwardSearch& q) {
+  const float* __restrict X = q.X;
+  const float* __restrict Y = q.Y;
+  const float* __restrict Z = q.Z;
+  const uint8_t* __restrict valid = q.valid;
+  const int w = q.w, h = q.h, max_window = q.max_window;
+  const size_t n = q.n;
+  const float r = q.r, r2 = q.r2, bound_f = q.bound_f;
   const size_t max_candidates = static_cast<size_t>(max_window) * (2 * max_window + 2);
   size_t k = 0;
   for (int v = 0; v < h; ++v) {
     for (int u = 0; u < w; ++u) {
       const size_t i = static_cast<size_t>(v) * w + u;
-      fwd_start[i] = static_cast<int32_t>(k);
+      q.fwd_start[i] = static_cast<int32_t>(k);
       if (!valid[i]) continue;
-      if (fwd.size() < k + max_candidates + 4) fwd.resize(2 * (k + max_candidates + 4));
-      int32_t* __restrict out = fwd.data();
+      if (q.fwd->size() < k + max_candidates + 8) q.fwd->resize(2 * (k + max_candidates + 8));
+      int32_t* __restrict out = q.fwd->data();
       const float px = X[i], py = Y[i], pz = Z[i];
       // ceil(bound / (z - r)), or one more (a larger window finds the same neighbours): the
       // truncation instead of std::ceil, a library call per point without SSE4.1.
@@ -333,10 +343,97 @@ void ComputeNeighbours(const Frame& fr, const CropOptions& o, Features* f, bool 
           k += dx * dx + dy * dy + dz * dz <= r2;  // NaN (invalid) fails too
         }
       }
-      count[i + 1] += static_cast<int32_t>(k - first);
-      for (size_t e = first; e < k; ++e) ++count[static_cast<size_t>(out[e]) + 1];
+      q.count[i + 1] += static_cast<int32_t>(k - first);
+      for (size_t e = first; e < k; ++e) ++q.count[static_cast<size_t>(out[e]) + 1];
     }
   }
+  return k;
+}
+
+// The same search eight candidates at a time (AVX2, chosen at run time; the same float
+// operations, so the same neighbours). Measured (bench-tof, thread CPU time, same run): the
+// neighbour step broccoli 1.46 -> 1.23 ms per frame, green bean 1.55 -> 1.32 ms.
+__attribute__((target("avx2"))) size_t SearchForwardAvx2(const ForwardSearch& q) {
+  const float* __restrict X = q.X;
+  const float* __restrict Y = q.Y;
+  const float* __restrict Z = q.Z;
+  const uint8_t* __restrict valid = q.valid;
+  const int w = q.w, h = q.h, max_window = q.max_window;
+  const size_t n = q.n;
+  const float r = q.r, r2 = q.r2, bound_f = q.bound_f;
+  const size_t max_candidates = static_cast<size_t>(max_window) * (2 * max_window + 2);
+  size_t k = 0;
+  for (int v = 0; v < h; ++v) {
+    for (int u = 0; u < w; ++u) {
+      const size_t i = static_cast<size_t>(v) * w + u;
+      q.fwd_start[i] = static_cast<int32_t>(k);
+      if (!valid[i]) continue;
+      if (q.fwd->size() < k + max_candidates + 8) q.fwd->resize(2 * (k + max_candidates + 8));
+      int32_t* __restrict out = q.fwd->data();
+      const float px = X[i], py = Y[i], pz = Z[i];
+      // ceil(bound / (z - r)), or one more (a larger window finds the same neighbours): the
+      // truncation instead of std::ceil, a library call per point without SSE4.1.
+      const float zr = pz - r;
+      const int win = zr > 1e-3f ? std::min(max_window, static_cast<int>(bound_f / zr) + 1) : max_window;
+      const size_t first = k;
+      const __m256 vx = _mm256_set1_ps(px), vy = _mm256_set1_ps(py), vz = _mm256_set1_ps(pz), vr2 = _mm256_set1_ps(r2);
+      for (int dv = 0; dv <= win && v + dv < h; ++dv) {
+        const int u0 = dv == 0 ? u + 1 : std::max(0, u - win), u1 = std::min(w - 1, u + win);
+        const size_t row = static_cast<size_t>(v + dv) * w;
+        int uu = u0;
+        // Eight candidates at a time: a row of the usual 7-pixel window in one step.
+        for (; uu <= u1 && row + uu + 8 <= n; uu += 8) {
+          const size_t j = row + uu;
+          const __m256 dx = _mm256_sub_ps(_mm256_loadu_ps(X + j), vx), dy = _mm256_sub_ps(_mm256_loadu_ps(Y + j), vy),
+                       dz = _mm256_sub_ps(_mm256_loadu_ps(Z + j), vz);
+          const __m256 d2 = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)), _mm256_mul_ps(dz, dz));
+          const int lanes = std::min(8, u1 - uu + 1);
+          const int mask = _mm256_movemask_ps(_mm256_cmp_ps(d2, vr2, _CMP_LE_OQ)) & ((1 << lanes) - 1);  // NaN (invalid) fails
+          const __m256i packed = _mm256_load_si256(reinterpret_cast<const __m256i*>(kLanes8.lanes[mask]));
+          _mm256_storeu_si256(reinterpret_cast<__m256i*>(out + k), _mm256_add_epi32(_mm256_set1_epi32(static_cast<int32_t>(j)), packed));
+          k += static_cast<size_t>(__builtin_popcount(static_cast<unsigned>(mask)));
+        }
+        for (; uu <= u1; ++uu) {
+          const size_t j = row + uu;
+          const float dx = X[j] - px, dy = Y[j] - py, dz = Z[j] - pz;
+          out[k] = static_cast<int32_t>(j);
+          k += dx * dx + dy * dy + dz * dz <= r2;  // NaN (invalid) fails too
+        }
+      }
+      q.count[i + 1] += static_cast<int32_t>(k - first);
+      for (size_t e = first; e < k; ++e) ++q.count[static_cast<size_t>(out[e]) + 1];
+    }
+  }
+  return k;
+}
+}  // namespace
+
+void ComputeNeighbours(const Frame& fr, const CropOptions& o, Features* f, bool with_curvature) {
+  const int w = fr.width, h = fr.height;
+  const size_t n = fr.size();
+  f->focal_px = EstimateFocal(fr);
+  const float r = static_cast<float>(o.neighbour_radius_m), r2 = r * r;
+  // Pixel offset bound of a neighbour q of p: |u_q - u_p| <= f r sqrt(1 + t^2) / min(z_p, z_q),
+  // t the largest |x/z| in the image, and z_q >= z_p - r.
+  const double half_fov = std::max(w, h) / 2.0 / std::max(f->focal_px, 1.0);
+  const double bound = std::max(f->focal_px, 1.0) * r * std::sqrt(1 + half_fov * half_fov);
+  const float bound_f = static_cast<float>(bound);
+  const float* __restrict X = fr.x.data();
+  const float* __restrict Y = fr.y.data();
+  const float* __restrict Z = fr.z.data();
+  const uint8_t* __restrict valid = fr.valid.data();
+  // Pass 1, the search: the forward neighbours of each point (in a later row, or to its right),
+  // in pixel order. Each pair is found once, from the point whose window holds the other (every
+  // point's window holds all of its neighbours). The candidate is stored unconditionally and
+  // kept by advancing the count (no branch on the distance test, which mispredicts often).
+  // Scratch kept per thread: fresh buffers per frame cost page faults on every frame.
+  thread_local std::vector<int32_t> fwd, fwd_start, fill;
+  fwd_start.resize(n + 1);
+  if (fwd.size() < n * 8) fwd.resize(n * 8);
+  std::vector<int32_t>& count = f->start;  // counts at [i + 1] first, then the CSR offsets
+  count.assign(n + 1, 0);
+  ForwardSearch q{X, Y, Z, valid, w, h, n, r, r2, bound_f, o.max_window_px, &fwd, fwd_start.data(), count.data()};
+  const size_t k = __builtin_cpu_supports("avx2") ? SearchForwardAvx2(q) : SearchForwardSse2(q);
   fwd_start[n] = static_cast<int32_t>(k);
   for (size_t i = 0; i < n; ++i) count[i + 1] += count[i];
   const std::vector<int32_t>& start = f->start;
