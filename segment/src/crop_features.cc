@@ -527,11 +527,12 @@ void ComputeGradients(const Frame& fr, Features* f) {
       int k = 0;
       for (int vv = std::max(0, v - 1); vv <= std::min(h - 1, v + 1); ++vv)
         for (int uu = std::max(0, u - 1); uu <= std::min(w - 1, u + 1); ++uu) {
+          // Selected instead of skipped (no branch on the mask; adding +0 leaves the sums as they
+          // were).
           const size_t j = static_cast<size_t>(vv) * w + uu;
-          if (!valid[j]) continue;
-          sd += Z[j] * 1000.0f;
-          sa += A[j];
-          ++k;
+          sd += valid[j] ? Z[j] * 1000.0f : 0.0f;
+          sa += valid[j] ? A[j] : 0.0f;
+          k += valid[j] != 0;
         }
       dp[i] = k ? sd / k : 0.0f;
       ap[i] = k ? sa / k : 0.0f;

@@ -19,21 +19,19 @@ using Mask = std::vector<uint8_t>;
 
 size_t Count(const Mask& m) { return static_cast<size_t>(std::count(m.begin(), m.end(), 1)); }
 
+// The rules combined with & instead of && (no branch per rule; the same result): the threshold
+// and wanted-pixel passes mispredicted on every rule.
 bool PassesBesidesCurvature(const Thresholds& t, const Features& f, size_t i) {
-  return f.gz[i] <= t.max_gz && f.gi[i] <= t.max_gi && f.nc[i] >= t.min_nc && f.api[i] >= t.min_api;
-}
-
-bool Passes(const Thresholds& t, const Features& f, size_t i) {
-  if (!PassesBesidesCurvature(t, f, i)) return false;
-  // A curvature rule needs a defined delta (the paper: points without enough neighbours have
-  // no valid curvature); 1.0 means no rule.
-  if (t.max_curvature < 1.0 && !(f.curvature[i] <= t.max_curvature)) return false;
-  return true;
+  return (f.gz[i] <= t.max_gz) & (f.gi[i] <= t.max_gi) & (f.nc[i] >= t.min_nc) & (f.api[i] >= t.min_api);
 }
 
 Mask Threshold(const Frame& fr, const Features& f, const Thresholds& t) {
   Mask m(fr.size(), 0);
-  for (size_t i = 0; i < m.size(); ++i) m[i] = fr.valid[i] && Passes(t, f, i);
+  // A curvature rule needs a defined delta (the paper: points without enough neighbours have
+  // no valid curvature, NaN fails); 1.0 means no rule. Without branches, as above.
+  const bool curvature_rule = t.max_curvature < 1.0;
+  for (size_t i = 0; i < m.size(); ++i)
+    m[i] = (fr.valid[i] != 0) & PassesBesidesCurvature(t, f, i) & (!curvature_rule | (f.curvature[i] <= t.max_curvature));
   return m;
 }
 
@@ -47,7 +45,8 @@ void FilterRegions2d(const Frame& fr, const Features& f, int min_px, double max_
   std::vector<double> gi_sum(static_cast<size_t>(count), 0.0);
   const int32_t* lab = labels.ptr<int32_t>(0);
   if (max_mean_gi < 1e9)
-    for (size_t i = 0; i < m->size(); ++i) gi_sum[static_cast<size_t>(lab[i])] += f.gi[i];
+    for (size_t i = 0; i < m->size(); ++i)
+      if (lab[i]) gi_sum[static_cast<size_t>(lab[i])] += f.gi[i];  // the background's sum is not used
   std::vector<uint8_t> keep(static_cast<size_t>(count), 1);
   for (int c = 1; c < count; ++c) {
     const int area = stats.at<int>(c, cv::CC_STAT_AREA);
@@ -276,11 +275,14 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
   thread_local std::vector<float> height_mm;
   height_mm.assign(n, 0.0f);
   const Eigen::Matrix4f m = world_from_camera.cast<float>();
+  // Computed everywhere and selected (no branch on the valid mask, which mispredicts; the
+  // invalid pixels' values are discarded).
+  const float m20 = m(2, 0), m21 = m(2, 1), m22 = m(2, 2), m23 = m(2, 3);
+  const float nan = std::numeric_limits<float>::quiet_NaN();
   for (size_t i = 0; i < n; ++i) {
-    if (!fr.valid[i]) continue;
-    const float z = m(2, 0) * fr.x[i] + m(2, 1) * fr.y[i] + m(2, 2) * fr.z[i] + m(2, 3);
-    r.height_m[i] = z;
-    height_mm[i] = z * 1000.0f;
+    const float z = m20 * fr.x[i] + m21 * fr.y[i] + m22 * fr.z[i] + m23;
+    r.height_m[i] = fr.valid[i] ? z : nan;
+    height_mm[i] = fr.valid[i] ? z * 1000.0f : 0.0f;
   }
   // Ours, not the paper's: a crop pixel stands above the soil. Points lower than
   // min_crop_height_m take no part in S1/S2 or any growing step (0 = the paper). The frame's
@@ -288,15 +290,15 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
   const std::vector<uint8_t> all_valid = fr.valid;
   if (o.min_crop_height_m > 0)
     for (size_t i = 0; i < n; ++i)
-      if (fr.valid[i] && r.height_m[i] < o.min_crop_height_m) fr.valid[i] = 0;
+      fr.valid[i] = static_cast<uint8_t>(fr.valid[i] & !(r.height_m[i] < o.min_crop_height_m));
   const Thresholds* sets[2] = {crop == Crop::kBroccoli ? &o.broccoli.s1 : &o.greenbean.s1,
                                crop == Crop::kBroccoli ? &o.broccoli.s2 : &o.greenbean.s2};
   if (!pcl_baseline && (sets[0]->max_curvature < 1.0 || sets[1]->max_curvature < 1.0)) {
     thread_local std::vector<uint8_t> wanted;
     wanted.assign(n, 0);
+    const bool rule[2] = {sets[0]->max_curvature < 1.0, sets[1]->max_curvature < 1.0};
     for (size_t i = 0; i < n; ++i)
-      for (const Thresholds* t : sets)
-        if (fr.valid[i] && t->max_curvature < 1.0 && PassesBesidesCurvature(*t, f, i)) wanted[i] = 1;
+      wanted[i] = (fr.valid[i] != 0) & ((rule[0] & PassesBesidesCurvature(*sets[0], f, i)) | (rule[1] & PassesBesidesCurvature(*sets[1], f, i)));
     ComputeCurvature(fr, o, wanted, &f);
   }
   const auto t4c = Clock::now();
@@ -327,10 +329,10 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
       if (!cut && area[static_cast<size_t>(c)] * 1e4 < o.broccoli.min_plant_area_cm2) crop_mask[i] = 0;
     }
   }
-  r.labels.assign(n, 0);
+  r.labels.resize(n);
   for (size_t i = 0; i < n; ++i) {
-    if (!fr.valid[i]) continue;
-    r.labels[i] = crop_mask[i] ? 6 : (r.height_m[i] > o.weed_min_height_m ? 5 : 3);
+    const uint8_t label = crop_mask[i] ? 6 : (r.height_m[i] > o.weed_min_height_m ? 5 : 3);
+    r.labels[i] = fr.valid[i] ? label : 0;
   }
   const auto t5 = Clock::now();
   r.focal_px = f.focal_px;
