@@ -20,10 +20,18 @@ template <class In, class KnownLarge, class Remove>
 void RemoveSmallRegions(const Features& f, size_t n, int min_points, In in, KnownLarge known_large, Remove remove) {
   if (min_points <= 1) return;  // every region has a point
   thread_local std::vector<uint8_t> state;  // 0 unknown, 1 in a large region, 2 searched and too small
-  thread_local std::vector<int32_t> stack, members;
+  thread_local std::vector<int32_t> stack, members, seeds;
   state.assign(n, 0);
+  // The seeds first, in order and without branches (the tests on every pixel mispredicted).
+  seeds.resize(n + 1);
+  size_t count = 0;
   for (size_t s = 0; s < n; ++s) {
-    if (!in(s) || state[s] || known_large(s)) continue;
+    seeds[count] = static_cast<int32_t>(s);
+    count += static_cast<bool>(in(s)) & !static_cast<bool>(known_large(s));
+  }
+  for (size_t e = 0; e < count; ++e) {
+    const size_t s = static_cast<size_t>(seeds[e]);
+    if (!in(s) || state[s]) continue;  // removed or reached since
     members.assign(1, static_cast<int32_t>(s));
     stack.assign(1, static_cast<int32_t>(s));
     state[s] = 2;
