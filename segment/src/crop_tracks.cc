@@ -75,9 +75,10 @@ int LinkScalar(const LinkInto& t) {
 
 // Eight points at a time (AVX2, chosen at run time): the product as VoteAvx2, the pinhole in
 // double four lanes at a time (the same operations as LinkScalar); the lookups in frame g stay
-// scalar for the points that fall inside. The scalar loop's dependent double divisions were
-// most of the across-frame time. Measured (bench-tof, thread CPU time, same run): across-frame
-// steps per frame broccoli 0.79 -> 0.30 ms, green bean 1.90 -> 0.62 ms.
+// scalar for the points that fall inside. The scalar loop's double divisions were most of the
+// across-frame time (perf). Measured with VoteAvx2 (bench-tof, thread CPU time, best of 3 runs
+// each, same machine minutes apart): the across-frame steps per frame broccoli 0.75 -> 0.56 ms,
+// green bean 1.92 -> 1.46 ms.
 __attribute__((target("avx2"))) int LinkAvx2(const LinkInto& t) {
   __m256 m[3][4];
   for (int r = 0; r < 3; ++r)
@@ -159,8 +160,8 @@ void VoteScalar(const VoteInto& t) {
 
 // Eight voters at a time (AVX2, chosen at run time): the same float operations in the same
 // order as Eigen's product (((m0 x + m1 y) + m2 z) + m3, no FMA) and the pinhole above, so the
-// same votes; the frame-g lookups are masked gathers. Measured: the vote step of the green-bean
-// bench pass 1.1 -> 0.3 ms per frame (thread CPU time, same run).
+// same votes; the frame-g lookups are masked gathers. Measured faster than VoteScalar, with
+// LinkAvx2 below (bench-tof, thread CPU time, same run; the two together).
 __attribute__((target("avx2"))) void VoteAvx2(const VoteInto& t) {
   __m256 m[3][4];
   for (int r = 0; r < 3; ++r)
