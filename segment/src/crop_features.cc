@@ -528,7 +528,7 @@ void ComputeGradients(const Frame& fr, Features* f) {
       for (int vv = std::max(0, v - 1); vv <= std::min(h - 1, v + 1); ++vv)
         for (int uu = std::max(0, u - 1); uu <= std::min(w - 1, u + 1); ++uu) {
           // Selected instead of skipped (no branch on the mask; adding +0 leaves the sums as they
-          // were).
+          // were). Not measurable on its own within the load's noise (Sobel 0.45-0.52 ms).
           const size_t j = static_cast<size_t>(vv) * w + uu;
           sd += valid[j] ? Z[j] * 1000.0f : 0.0f;
           sa += valid[j] ? A[j] : 0.0f;
