@@ -314,6 +314,23 @@ PreparedCloud PrepareCloud(PlyCloud cloud, size_t non_finite_dropped, const Segm
     forient = orient;
     std::iota(cell_of.begin(), cell_of.end(), 0u);
   }
+  // The feature points in a spatial (Morton) order, so that the neighbour search and both FPFH
+  // passes touch nearby memory for nearby points; cell_of follows. Measurably faster: on the
+  // 200k-point bench cloud (stored in random order) the k = 125 search and FPFH took 14.6 s CPU in
+  // the input order against 6.0 s in this order (2 threads, load ~9).
+  {
+    const std::vector<uint32_t> order = SpatialOrder(fpoints);
+    std::vector<uint32_t> rank(order.size());
+    Points3f sorted(fpoints.size()), sorted_orient(fpoints.size());
+    for (size_t r = 0; r < order.size(); ++r) {
+      rank[order[r]] = static_cast<uint32_t>(r);
+      sorted[r] = fpoints[order[r]];
+      sorted_orient[r] = forient[order[r]];
+    }
+    fpoints.swap(sorted);
+    forient.swap(sorted_orient);
+    for (uint32_t& c : cell_of) c = rank[c];
+  }
   const Neighbourhoods nb_h = FindNeighbours(fpoints, o.k_fpfh, o.fpfh_radius_m);
   const Neighbourhoods nb_n =
       o.fpfh_radius_m > 0 ? FindNeighbours(fpoints, o.k_normals) : FirstNeighbours(nb_h, o.k_normals);

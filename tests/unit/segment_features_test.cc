@@ -1,5 +1,6 @@
 // Local features against known answers: PCA normals on a plane and a cylinder, and FPFH against
 // PCL's FPFHEstimationOMP on the same cloud and neighbourhoods.
+#include <algorithm>
 #include <random>
 
 #include <gtest/gtest.h>
@@ -69,6 +70,45 @@ TEST(SegmentFeatures, FpfhMatchesPclFpfhEstimationOmp) {
     float s = 0;
     for (int b = 0; b < kFpfhBinsPerAngle; ++b) s += ours[part * kFpfhBinsPerAngle + b];
     EXPECT_NEAR(s, 100.0f, 1e-3f);
+  }
+}
+
+// The grid k-nearest-neighbour search (with its tree fallback) against brute force, on a surface
+// with a dense and a sparse part (cells too full, too empty and boundary cases) and on points
+// stored in a spatial order, as the stage stores them.
+TEST(SegmentFeatures, KnnMatchesBruteForce) {
+  Points3f p, nrm;
+  WavySurface(2500, 11, p, nrm);
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<float> u(0.2f, 0.6f);
+  for (int i = 0; i < 300; ++i) p.emplace_back(u(rng), u(rng), u(rng));  // a sparse blob
+  const std::vector<uint32_t> order = SpatialOrder(p);
+  std::vector<uint32_t> sorted_order = order;
+  std::sort(sorted_order.begin(), sorted_order.end());
+  for (size_t i = 0; i < p.size(); ++i) ASSERT_EQ(sorted_order[i], i);  // a permutation
+  Points3f q(p.size());
+  for (size_t i = 0; i < p.size(); ++i) q[i] = p[order[i]];
+  for (const Points3f* cloud : {&p, &q}) {
+    for (int k : {1, 15, 125}) {
+      const Neighbourhoods nb = FindNeighbours(*cloud, k);
+      ASSERT_EQ(nb.size(), cloud->size());
+      for (size_t i = 0; i < cloud->size(); ++i) {
+        std::vector<float> brute;
+        for (const auto& o : *cloud) {
+          const Eigen::Vector3f d = (*cloud)[i] - o;
+          brute.push_back(d.x() * d.x() + d.y() * d.y() + d.z() * d.z());
+        }
+        std::sort(brute.begin(), brute.end());
+        ASSERT_EQ(nb.Count(i), static_cast<uint32_t>(k));
+        for (int j = 0; j < k; ++j) {
+          const uint32_t at = nb.offset[i] + static_cast<uint32_t>(j);
+          // Exact: the k smallest squared distances, nearest first, each that of its index.
+          ASSERT_EQ(nb.dist2[at], brute[static_cast<size_t>(j)]) << "point " << i << " k " << k << " rank " << j;
+          const Eigen::Vector3f d = (*cloud)[i] - (*cloud)[nb.index[at]];
+          ASSERT_EQ(nb.dist2[at], d.x() * d.x() + d.y() * d.y() + d.z() * d.z());
+        }
+      }
+    }
   }
 }
 

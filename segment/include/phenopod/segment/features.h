@@ -34,6 +34,10 @@ struct Neighbourhoods {
 // neighbour within the radius. Parallel over points.
 Neighbourhoods FindNeighbours(const Points3f& points, int k, double radius = 0.0);
 
+// A spatially coherent order of the points (Morton order on a 1024^3 grid over their bounding
+// box). Features computed on points stored in this order touch nearby memory for nearby points.
+std::vector<uint32_t> SpatialOrder(const Points3f& points);
+
 // Keeps the first k of each (sorted) list: the k_N lists from the k_H ones, without a search.
 Neighbourhoods FirstNeighbours(const Neighbourhoods& n, int k);
 
