@@ -9,6 +9,7 @@
 #include <numeric>
 #include <sstream>
 
+#include <immintrin.h>
 #include <libsvm/svm.h>
 
 #include "phenopod/core/error.h"
@@ -99,10 +100,18 @@ SvmModel& SvmModel::operator=(SvmModel&& o) noexcept {
     stem_index_ = o.stem_index_;
     sv_ = std::move(o.sv_);
     sv_norm2_ = std::move(o.sv_norm2_);
+    svf_ = std::move(o.svf_);
+    svf_norm2_ = std::move(o.svf_norm2_);
+    svc_ = std::move(o.svc_);
+    svc_norm2_ = std::move(o.svc_norm2_);
+    center_ = std::move(o.center_);
+    bound_w_f_ = std::move(o.bound_w_f_);
+    bound_w_d_ = std::move(o.bound_w_d_);
     coef_ = std::move(o.coef_);
     rho_ = o.rho_;
     prob_a_ = o.prob_a_;
     prob_b_ = o.prob_b_;
+    use_avx2_ = o.use_avx2_;
   }
   return *this;
 }
@@ -203,31 +212,228 @@ void SvmModel::BuildFastPath() {
     coef_ = -coef_;
     rho_ = -rho_;
   }
+  // The float path works on coordinates centred on the support vectors' mean: distances do not
+  // change, and the smaller |x|, |s| shrink the cancellation error of |x|^2 + |s|^2 - 2 x.s.
+  center_ = m > 0 ? Eigen::RowVectorXd(sv_.colwise().mean()) : Eigen::RowVectorXd::Zero(d);
+  svc_ = sv_.rowwise() - center_;
+  svc_norm2_ = svc_.rowwise().squaredNorm();
+  svf_ = svc_.cast<float>();
+  svf_norm2_ = svf_.rowwise().squaredNorm();
+  bound_w_d_.resize(m, 3);
+  bound_w_d_.col(0) = coef_.cwiseAbs();
+  bound_w_d_.col(1) = coef_.cwiseAbs().cwiseProduct(svc_norm2_.cwiseSqrt());
+  bound_w_d_.col(2) = coef_.cwiseAbs().cwiseProduct(svc_norm2_);
+  bound_w_f_ = bound_w_d_.cast<float>();
   if (has_probability()) {
     prob_a_ = model_->probA[0];
     prob_b_ = model_->probB[0];
   }
 }
 
-std::vector<double> SvmModel::Decision(const FeatureMatrix& x) const {
+double SvmModel::ExactRow(const Eigen::Ref<const Eigen::RowVectorXd>& xs) const {
+  double sum = 0;
+  for (Eigen::Index j = 0; j < sv_.rows(); ++j) {
+    // libsvm's k_function for RBF: the sum of squared differences, then exp(-gamma * sum).
+    double d2 = 0;
+    for (Eigen::Index c = 0; c < sv_.cols(); ++c) {
+      const double t = xs[c] - sv_(j, c);
+      d2 += t * t;
+    }
+    sum += coef_[j] * std::exp(-gamma_ * d2);
+  }
+  return sum - rho_;
+}
+
+std::vector<double> SvmModel::DecisionExact(const FeatureMatrix& x) const {
+  if (x.cols() != scale_min_.size())
+    throw InternalError("SvmModel::DecisionExact: feature count " + std::to_string(x.cols()) +
+                        " != model's " + std::to_string(scale_min_.size()));
+  std::vector<double> out(static_cast<size_t>(x.rows()));
+  constexpr Eigen::Index kRows = 256;
+  const int blocks = static_cast<int>((x.rows() + kRows - 1) / kRows);
+  ParallelFor(blocks, [&](int b) {
+    const Eigen::Index begin = b * kRows, end = std::min(x.rows(), begin + kRows);
+    const Eigen::MatrixXd xs = Scale(x, begin, end);
+    for (Eigen::Index i = begin; i < end; ++i) out[static_cast<size_t>(i)] = ExactRow(xs.row(i - begin));
+  });
+  return out;
+}
+
+namespace {
+
+template <class T>
+using RowMatrix = Eigen::Matrix<T, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+// exp(-gamma |x - s|^2) for centred rows x against centred support vectors s, as
+// exp(gamma (2 x.s - |x|^2 - |s|^2)): the cross terms are one matrix product.
+template <class T>
+RowMatrix<T> KernelBlock(const RowMatrix<T>& xc, const RowMatrix<T>& svc,
+                         const Eigen::Matrix<T, Eigen::Dynamic, 1>& sn, T g) {
+  const Eigen::Array<T, Eigen::Dynamic, 1> gxn = g * xc.rowwise().squaredNorm().array();
+  const Eigen::Array<T, 1, Eigen::Dynamic> gsn = g * sn.transpose().array();
+  RowMatrix<T> k(xc.rows(), svc.rows());
+  k.noalias() = xc * svc.transpose();
+  k.array() = (((T(2) * g) * k.array()).colwise() - gxn).rowwise() - gsn;
+  k.array() = k.array().min(T(0)).exp();
+  return k;
+}
+
+// Forward error bound of a decision value computed by KernelBlock in a type of unit roundoff u
+// (Higham's gamma_k = k u / (1 - k u) bounds, rounded up, then doubled for safety). For support
+// vector s the squared distance |x|^2 + |s|^2 - 2 x.s carries at most (d + 8) u (|x| + |s|)^2
+// absolute error (the dot product, the two sums, rounding the centred x to the type); gamma times
+// that is the kernel's relative error, plus 8 u for exp() and its argument (a e^-a u <= u / e).
+// Weighted by |coef_s| K_s and summed: w = K * [|c|, |c||s|, |c||s|^2] gives
+// sum |c| K (|x| + |s|)^2 = |x|^2 w0 + 2 |x| w1 + w2. `sum_terms` adds the error of summing the
+// m terms in the type itself (0 when the sum is taken in double from float kernels).
+double DecisionBound(double gamma, Eigen::Index d, double u, double x_norm2, double w0, double w1,
+                     double w2, double sum_terms) {
+  const double spread = x_norm2 * w0 + 2.0 * std::sqrt(x_norm2) * w1 + w2;
+  return 2.0 * (gamma * static_cast<double>(d + 8) * u * spread + (8.0 + sum_terms) * u * w0) * (1.0 + 1e-3);
+}
+
+// One row of the float path fused into a single pass over its kernel row, with AVX2 and FMA:
+// k_j = exp(min(0, 2 g dot_j - g |x|^2 - g |s_j|^2)), the decision sum of coef_j k_j in double,
+// and the three bound sums of w_j k_j in float. Eigen here is built for SSE2 only (no -march, see
+// CMakeLists.txt), and as four array passes over the block. Measurably faster: on the bench
+// cloud (field model, 2476 support vectors, 20000 rows) the Eigen path ran at 6.5x svm_predict's
+// speed and this one at 8.7x-17.9x (ratios within one run; the VM was loaded, 6-12).
+// exp() is Cephes' expf (as Eigen's pexp<float>): relative error about 1 ulp, inside the 8 u the
+// bound allows; arguments below -87 give 0 (exp(-87) < 1.7e-38, covered by DecisionBound's
+// absolute term).
+__attribute__((target("avx2,fma"))) void FusedRowAvx2(const float* dot, const float* gsn, float gxn, float g2,
+                                                      const double* coef, const float* w0, const float* w1,
+                                                      const float* w2, Eigen::Index m, double& dec, double* w) {
+  const __m256 log2e = _mm256_set1_ps(1.44269504088896341f), c1 = _mm256_set1_ps(0.693359375f),
+               c2 = _mm256_set1_ps(-2.12194440e-4f), lo = _mm256_set1_ps(-87.0f), zero = _mm256_setzero_ps(),
+               one = _mm256_set1_ps(1.0f);
+  const __m256 p0 = _mm256_set1_ps(1.9875691500e-4f), p1 = _mm256_set1_ps(1.3981999507e-3f),
+               p2 = _mm256_set1_ps(8.3334519073e-3f), p3 = _mm256_set1_ps(4.1665795894e-2f),
+               p4 = _mm256_set1_ps(1.6666665459e-1f), p5 = _mm256_set1_ps(5.0000001201e-1f);
+  const __m256 vg2 = _mm256_set1_ps(g2), vgxn = _mm256_set1_ps(gxn);
+  __m256d acc0 = _mm256_setzero_pd(), acc1 = _mm256_setzero_pd();
+  __m256 s0 = zero, s1 = zero, s2 = zero;
+  Eigen::Index j = 0;
+  for (; j + 8 <= m; j += 8) {
+    __m256 a = _mm256_sub_ps(_mm256_fmsub_ps(vg2, _mm256_loadu_ps(dot + j), vgxn), _mm256_loadu_ps(gsn + j));
+    a = _mm256_min_ps(a, zero);
+    const __m256 tiny = _mm256_cmp_ps(a, lo, _CMP_LT_OQ);
+    a = _mm256_max_ps(a, lo);
+    const __m256 fx = _mm256_round_ps(_mm256_mul_ps(a, log2e), _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+    __m256 r = _mm256_fnmadd_ps(fx, c1, a);
+    r = _mm256_fnmadd_ps(fx, c2, r);
+    __m256 y = _mm256_fmadd_ps(p0, r, p1);
+    y = _mm256_fmadd_ps(y, r, p2);
+    y = _mm256_fmadd_ps(y, r, p3);
+    y = _mm256_fmadd_ps(y, r, p4);
+    y = _mm256_fmadd_ps(y, r, p5);
+    y = _mm256_fmadd_ps(y, _mm256_mul_ps(r, r), _mm256_add_ps(r, one));
+    const __m256i e = _mm256_slli_epi32(_mm256_add_epi32(_mm256_cvtps_epi32(fx), _mm256_set1_epi32(127)), 23);
+    __m256 k = _mm256_mul_ps(y, _mm256_castsi256_ps(e));
+    k = _mm256_andnot_ps(tiny, k);
+    acc0 = _mm256_fmadd_pd(_mm256_loadu_pd(coef + j), _mm256_cvtps_pd(_mm256_castps256_ps128(k)), acc0);
+    acc1 = _mm256_fmadd_pd(_mm256_loadu_pd(coef + j + 4), _mm256_cvtps_pd(_mm256_extractf128_ps(k, 1)), acc1);
+    s0 = _mm256_fmadd_ps(_mm256_loadu_ps(w0 + j), k, s0);
+    s1 = _mm256_fmadd_ps(_mm256_loadu_ps(w1 + j), k, s1);
+    s2 = _mm256_fmadd_ps(_mm256_loadu_ps(w2 + j), k, s2);
+  }
+  alignas(32) double a4[4];
+  _mm256_store_pd(a4, _mm256_add_pd(acc0, acc1));
+  double sum = (a4[0] + a4[1]) + (a4[2] + a4[3]);
+  alignas(32) float f0[8], f1[8], f2[8];
+  _mm256_store_ps(f0, s0);
+  _mm256_store_ps(f1, s1);
+  _mm256_store_ps(f2, s2);
+  double t0 = 0, t1 = 0, t2 = 0;
+  for (int l = 0; l < 8; ++l) {
+    t0 += f0[l];
+    t1 += f1[l];
+    t2 += f2[l];
+  }
+  for (; j < m; ++j) {
+    const float k = std::exp(std::min(0.0f, g2 * dot[j] - gxn - gsn[j]));
+    sum += coef[j] * static_cast<double>(k);
+    t0 += static_cast<double>(w0[j] * k);
+    t1 += static_cast<double>(w1[j] * k);
+    t2 += static_cast<double>(w2[j] * k);
+  }
+  dec = sum;
+  w[0] = t0;
+  w[1] = t1;
+  w[2] = t2;
+}
+
+}  // namespace
+
+std::vector<double> SvmModel::Decision(const FeatureMatrix& x, DecisionStats* stats) const {
   if (x.cols() != scale_min_.size())
     throw InternalError("SvmModel::Decision: feature count " + std::to_string(x.cols()) +
                         " != model's " + std::to_string(scale_min_.size()));
-  const Eigen::Index n = x.rows();
+  const Eigen::Index n = x.rows(), d = x.cols(), m = svf_.rows();
   std::vector<double> out(static_cast<size_t>(n));
-  constexpr Eigen::Index kRows = 512;
+  // Rows per block: the block's kernel matrix (kRows x support vectors floats) stays in cache.
+  constexpr Eigen::Index kRows = 128;
   const int blocks = static_cast<int>((n + kRows - 1) / kRows);
+  constexpr double u_float = 1.0 / (1 << 24), u_double = 1.0 / (1ull << 53);
+  std::vector<char> tier(static_cast<size_t>(n), 0);  // 1 = double batch, 2 = exact
+  const bool avx2 = use_avx2_ && __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  const Eigen::VectorXf gsn_f = static_cast<float>(gamma_) * svf_norm2_;
+  // Kernels the float exp() flushes to 0 (exp(-87) < 1.7e-38), at most all of them.
+  const double tiny_mass = 1.7e-38 * (m > 0 ? bound_w_d_.col(0).sum() : 0.0) * 2.0;
   ParallelFor(blocks, [&](int b) {
-    const Eigen::Index begin = b * kRows, end = std::min(n, begin + kRows);
-    const Eigen::MatrixXd xs = Scale(x, begin, end);
-    // |x - s|^2 = |x|^2 + |s|^2 - 2 x.s: the cross terms are one matrix product.
-    Eigen::MatrixXd k = xs * sv_.transpose();
-    const Eigen::VectorXd xn = xs.rowwise().squaredNorm();
-    k = ((-2.0 * k).colwise() + xn).rowwise() + sv_norm2_.transpose();
-    k = (-gamma_ * k.array().max(0.0)).exp().matrix();
-    const Eigen::VectorXd dec = k * coef_;
-    for (Eigen::Index i = begin; i < end; ++i) out[static_cast<size_t>(i)] = dec[i - begin] - rho_;
+    const Eigen::Index begin = b * kRows, rows = std::min(n, begin + kRows) - begin;
+    const RowMatrix<double> xs_d = Scale(x, begin, begin + rows);  // what libsvm is given
+    const RowMatrix<double> xc_d = xs_d.rowwise() - center_;
+    const RowMatrix<float> xc = xc_d.cast<float>();
+    std::vector<Eigen::Index> again;
+    // The sums over support vectors in double: their own error is then negligible.
+    auto check = [&](Eigen::Index r, double sum, double w0, double w1, double w2) {
+      const double dec = sum - rho_;
+      const double bound = DecisionBound(gamma_, d, u_float, xc.row(r).squaredNorm(), w0, w1, w2, 0.0) + tiny_mass;
+      out[static_cast<size_t>(begin + r)] = dec;
+      if (std::abs(dec) <= bound) again.push_back(r);
+    };
+    if (avx2) {
+      RowMatrix<float> dot(rows, m);
+      dot.noalias() = xc * svf_.transpose();
+      const float g = static_cast<float>(gamma_);
+      for (Eigen::Index r = 0; r < rows; ++r) {
+        double sum, w[3];
+        FusedRowAvx2(dot.row(r).data(), gsn_f.data(), g * xc.row(r).squaredNorm(), 2.0f * g, coef_.data(),
+                     bound_w_f_.col(0).data(), bound_w_f_.col(1).data(), bound_w_f_.col(2).data(), m, sum, w);
+        check(r, sum, w[0], w[1], w[2]);
+      }
+    } else {
+      const RowMatrix<float> k = KernelBlock<float>(xc, svf_, svf_norm2_, static_cast<float>(gamma_));
+      const Eigen::MatrixXf w = k * bound_w_f_;
+      for (Eigen::Index r = 0; r < rows; ++r)
+        check(r, k.row(r).cast<double>().dot(coef_.transpose()), w(r, 0), w(r, 1), w(r, 2));
+    }
+    if (again.empty()) return;
+    RowMatrix<double> xa(static_cast<Eigen::Index>(again.size()), d);
+    for (size_t a = 0; a < again.size(); ++a) xa.row(static_cast<Eigen::Index>(a)) = xc_d.row(again[a]);
+    const RowMatrix<double> kd = KernelBlock<double>(xa, svc_, svc_norm2_, gamma_);
+    const Eigen::VectorXd dec_d = kd * coef_;
+    const Eigen::MatrixXd wd = kd * bound_w_d_;
+    for (size_t a = 0; a < again.size(); ++a) {
+      const Eigen::Index r = again[a], ai = static_cast<Eigen::Index>(a);
+      const size_t i = static_cast<size_t>(begin + r);
+      const double dec = dec_d[ai] - rho_;
+      const double bound = DecisionBound(gamma_, d, u_double, xa.row(ai).squaredNorm(), wd(ai, 0), wd(ai, 1), wd(ai, 2),
+                                         static_cast<double>(m)) + 4.0 * u_double * std::abs(rho_);
+      if (std::abs(dec) <= bound) {
+        out[i] = ExactRow(xs_d.row(r));
+        tier[i] = 2;
+      } else {
+        out[i] = dec;
+        tier[i] = 1;
+      }
+    }
   });
+  if (stats) {
+    stats->exact_rows = static_cast<size_t>(std::count(tier.begin(), tier.end(), 2));
+    stats->double_rows = stats->exact_rows + static_cast<size_t>(std::count(tier.begin(), tier.end(), 1));
+  }
   return out;
 }
 

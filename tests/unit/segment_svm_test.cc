@@ -30,7 +30,7 @@ TEST(SegmentSvm, FastPredictEqualsLibsvm) {
   SvmTrainParams p;
   p.gamma = 0.5;
   p.C = 3;
-  const SvmModel m = SvmModel::Train(x, y, p, "test-layout", {"a", "b", "c", "d", "e"});
+  SvmModel m = SvmModel::Train(x, y, p, "test-layout", {"a", "b", "c", "d", "e"});
   ASSERT_GT(m.support_vectors(), 10);
   std::vector<double> prob_libsvm;
   const std::vector<bool> libsvm = m.LibsvmPredict(t, &prob_libsvm);
@@ -43,6 +43,21 @@ TEST(SegmentSvm, FastPredictEqualsLibsvm) {
     EXPECT_NEAR(m.ProbabilityStem(dec[i]), prob_libsvm[i], kProbTolerance) << i;
     correct += libsvm[i] == yt[i];
   }
+  // The float path, fused AVX2 kernel and Eigen expressions alike, against double evaluated as
+  // libsvm does: decision values close, signs identical.
+  const std::vector<double> exact = m.DecisionExact(t);
+  for (bool avx2 : {true, false}) {
+    m.set_use_avx2(avx2);
+    SvmModel::DecisionStats stats;
+    const std::vector<double> fast = m.Decision(t, &stats);
+    constexpr double kDecisionTolerance = 1e-4;
+    for (size_t i = 0; i < fast.size(); ++i) {
+      EXPECT_NEAR(fast[i], exact[i], kDecisionTolerance) << i << " avx2 " << avx2;
+      EXPECT_EQ(fast[i] > 0, libsvm[i]) << i << " avx2 " << avx2;
+    }
+    EXPECT_LT(stats.double_rows, fast.size() / 10) << "the float bound should rarely reach 0";
+  }
+  m.set_use_avx2(true);
   // Overlapping blobs: a sanity bound on the classifier, not the point of the test.
   EXPECT_GT(double(correct) / t.rows(), 0.7);
 }
