@@ -103,6 +103,7 @@ SvmModel& SvmModel::operator=(SvmModel&& o) noexcept {
     svf_ = std::move(o.svf_);
     svf_norm2_ = std::move(o.svf_norm2_);
     svc_ = std::move(o.svc_);
+    svt_ = std::move(o.svt_);
     svc_norm2_ = std::move(o.svc_norm2_);
     center_ = std::move(o.center_);
     bound_w_f_ = std::move(o.bound_w_f_);
@@ -219,6 +220,7 @@ void SvmModel::BuildFastPath() {
   svc_norm2_ = svc_.rowwise().squaredNorm();
   svf_ = svc_.cast<float>();
   svf_norm2_ = svf_.rowwise().squaredNorm();
+  svt_ = svf_.transpose();
   bound_w_d_.resize(m, 3);
   bound_w_d_.col(0) = coef_.cwiseAbs();
   bound_w_d_.col(1) = coef_.cwiseAbs().cwiseProduct(svc_norm2_.cwiseSqrt());
@@ -296,12 +298,16 @@ double DecisionBound(double gamma, Eigen::Index d, double u, double x_norm2, dou
 // k_j = exp(min(0, 2 g dot_j - g |x|^2 - g |s_j|^2)), the decision sum of coef_j k_j in double,
 // and the three bound sums of w_j k_j in float. Eigen here is built for SSE2 only (no -march, see
 // CMakeLists.txt), and as four array passes over the block. Measurably faster: on the bench
-// cloud (field model, 2476 support vectors, 20000 rows) the Eigen path ran at 6.5x svm_predict's
-// speed and this one at 8.7x-17.9x (ratios within one run; the VM was loaded, 6-12).
+// cloud (field model, 2476 support vectors, 20000 rows) the Eigen path took 0.40 s CPU, this
+// kernel 0.19-0.21 s with Eigen's matrix product and 0.17 s with its own dot products
+// (svm_predict 2.9 s CPU in the same run).
 // exp() is Cephes' expf (as Eigen's pexp<float>): relative error about 1 ulp, inside the 8 u the
 // bound allows; arguments below -87 give 0 (exp(-87) < 1.7e-38, covered by DecisionBound's
 // absolute term).
-__attribute__((target("avx2,fma"))) void FusedRowAvx2(const float* dot, const float* gsn, float gxn, float g2,
+// The dot products x.s come from the support vectors stored transposed (svt[c * m + j]), 32
+// at a time in 8 independent FMA chains, instead of Eigen's SSE matrix product.
+__attribute__((target("avx2,fma"))) void FusedRowAvx2(const float* x, const float* svt, Eigen::Index d,
+                                                      const float* gsn, float gxn, float g2,
                                                       const double* coef, const float* w0, const float* w1,
                                                       const float* w2, Eigen::Index m, double& dec, double* w) {
   const __m256 log2e = _mm256_set1_ps(1.44269504088896341f), c1 = _mm256_set1_ps(0.693359375f),
@@ -313,9 +319,47 @@ __attribute__((target("avx2,fma"))) void FusedRowAvx2(const float* dot, const fl
   const __m256 vg2 = _mm256_set1_ps(g2), vgxn = _mm256_set1_ps(gxn);
   __m256d acc0 = _mm256_setzero_pd(), acc1 = _mm256_setzero_pd();
   __m256 s0 = zero, s1 = zero, s2 = zero;
+  alignas(32) float dot[32];
   Eigen::Index j = 0;
   for (; j + 8 <= m; j += 8) {
-    __m256 a = _mm256_sub_ps(_mm256_fmsub_ps(vg2, _mm256_loadu_ps(dot + j), vgxn), _mm256_loadu_ps(gsn + j));
+    if (j % 32 == 0) {
+      if (j + 32 <= m) {
+        __m256 e0 = zero, e1 = zero, e2 = zero, e3 = zero, o0 = zero, o1 = zero, o2 = zero, o3 = zero;
+        Eigen::Index c = 0;
+        for (; c + 2 <= d; c += 2) {
+          const float* r0 = svt + c * m + j;
+          const float* r1 = r0 + m;
+          const __m256 xa = _mm256_set1_ps(x[c]), xb = _mm256_set1_ps(x[c + 1]);
+          e0 = _mm256_fmadd_ps(xa, _mm256_loadu_ps(r0), e0);
+          e1 = _mm256_fmadd_ps(xa, _mm256_loadu_ps(r0 + 8), e1);
+          e2 = _mm256_fmadd_ps(xa, _mm256_loadu_ps(r0 + 16), e2);
+          e3 = _mm256_fmadd_ps(xa, _mm256_loadu_ps(r0 + 24), e3);
+          o0 = _mm256_fmadd_ps(xb, _mm256_loadu_ps(r1), o0);
+          o1 = _mm256_fmadd_ps(xb, _mm256_loadu_ps(r1 + 8), o1);
+          o2 = _mm256_fmadd_ps(xb, _mm256_loadu_ps(r1 + 16), o2);
+          o3 = _mm256_fmadd_ps(xb, _mm256_loadu_ps(r1 + 24), o3);
+        }
+        for (; c < d; ++c) {
+          const float* r0 = svt + c * m + j;
+          const __m256 xa = _mm256_set1_ps(x[c]);
+          e0 = _mm256_fmadd_ps(xa, _mm256_loadu_ps(r0), e0);
+          e1 = _mm256_fmadd_ps(xa, _mm256_loadu_ps(r0 + 8), e1);
+          e2 = _mm256_fmadd_ps(xa, _mm256_loadu_ps(r0 + 16), e2);
+          e3 = _mm256_fmadd_ps(xa, _mm256_loadu_ps(r0 + 24), e3);
+        }
+        _mm256_store_ps(dot, _mm256_add_ps(e0, o0));
+        _mm256_store_ps(dot + 8, _mm256_add_ps(e1, o1));
+        _mm256_store_ps(dot + 16, _mm256_add_ps(e2, o2));
+        _mm256_store_ps(dot + 24, _mm256_add_ps(e3, o3));
+      } else {
+        for (Eigen::Index t = j; t < std::min<Eigen::Index>(m, j + 32); ++t) {
+          float acc = 0;
+          for (Eigen::Index c = 0; c < d; ++c) acc += x[c] * svt[c * m + t];
+          dot[t - j] = acc;
+        }
+      }
+    }
+    __m256 a = _mm256_sub_ps(_mm256_fmsub_ps(vg2, _mm256_load_ps(dot + (j % 32)), vgxn), _mm256_loadu_ps(gsn + j));
     a = _mm256_min_ps(a, zero);
     const __m256 tiny = _mm256_cmp_ps(a, lo, _CMP_LT_OQ);
     a = _mm256_max_ps(a, lo);
@@ -351,7 +395,9 @@ __attribute__((target("avx2,fma"))) void FusedRowAvx2(const float* dot, const fl
     t2 += f2[l];
   }
   for (; j < m; ++j) {
-    const float k = std::exp(std::min(0.0f, g2 * dot[j] - gxn - gsn[j]));
+    float dj = 0;
+    for (Eigen::Index c = 0; c < d; ++c) dj += x[c] * svt[c * m + j];
+    const float k = std::exp(std::min(0.0f, g2 * dj - gxn - gsn[j]));
     sum += coef[j] * static_cast<double>(k);
     t0 += static_cast<double>(w0[j] * k);
     t1 += static_cast<double>(w1[j] * k);
@@ -394,12 +440,10 @@ std::vector<double> SvmModel::Decision(const FeatureMatrix& x, DecisionStats* st
       if (std::abs(dec) <= bound) again.push_back(r);
     };
     if (avx2) {
-      RowMatrix<float> dot(rows, m);
-      dot.noalias() = xc * svf_.transpose();
       const float g = static_cast<float>(gamma_);
       for (Eigen::Index r = 0; r < rows; ++r) {
         double sum, w[3];
-        FusedRowAvx2(dot.row(r).data(), gsn_f.data(), g * xc.row(r).squaredNorm(), 2.0f * g, coef_.data(),
+        FusedRowAvx2(xc.row(r).data(), svt_.data(), d, gsn_f.data(), g * xc.row(r).squaredNorm(), 2.0f * g, coef_.data(),
                      bound_w_f_.col(0).data(), bound_w_f_.col(1).data(), bound_w_f_.col(2).data(), m, sum, w);
         check(r, sum, w[0], w[1], w[2]);
       }

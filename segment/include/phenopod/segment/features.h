@@ -4,9 +4,10 @@
 //
 // FPFH is ours rather than PCL's FPFHEstimationOMP because PCL searches the k_H neighbourhood of
 // every point twice (once for the SPFH pass, once for the weighting pass) through FLANN and keeps
-// its three sub-histograms in separate matrices; we search once with nanoflann, keep the
-// neighbour lists, and reuse the first k_N of them for the normals. scripts/bench-segment measures
-// both on the same cloud. The output matches PCL's to float rounding
+// its three sub-histograms in separate matrices; we search once (an exact grid kNN with a
+// nanoflann fallback, FindNeighbours), on points stored in a spatial order (SpatialOrder), keep
+// the neighbour lists, and reuse the first k_N of them for the normals. scripts/bench-segment
+// measures both on the same cloud. The output matches PCL's to float rounding
 // (tests/unit/segment_features_test.cc), including PCL's quirks: the query's own SPFH is not
 // added to its FPFH, neighbours are weighted by 1 / squared distance, and each of the three
 // sub-histograms is scaled to sum to 100.

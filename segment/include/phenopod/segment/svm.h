@@ -109,6 +109,7 @@ class SvmModel {
   Eigen::VectorXd sv_norm2_;  // |sv|^2
   Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> svf_;  // centred, float
   Eigen::VectorXf svf_norm2_;                                                 // |svf|^2
+  Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> svt_;  // svf_ transposed
   Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> svc_;  // centred, double
   Eigen::VectorXd svc_norm2_;                                                    // |svc|^2
   Eigen::RowVectorXd center_;      // mean support vector; svf_ = svc_ = sv_ - center_
