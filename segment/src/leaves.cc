@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <map>
 #include <numeric>
 #include <opencv2/imgproc.hpp>
 #ifdef __SSE2__
@@ -37,6 +38,7 @@ void LeavesOptions::Declare(OptionSet& s) {
   s.Add("leaves.vegetation.segment_threshold", &segment_threshold, "a segment is vegetation when its mean index is >= this", InRange(-2.0, 3.0));
   s.Add("leaves.vegetation.pixel_threshold", &pixel_threshold, "a vegetation segment's pixel is kept when its index is >= this", InRange(-2.0, 3.0));
   s.Add("leaves.vegetation.hole_growth_px", &hole_growth_px, "vegetation grows this far into green pixels without depth", InRange(0, 20));
+  s.Add("leaves.vegetation.hole_threshold", &hole_threshold, "colour index a pixel without depth needs to join the vegetation by hole growth", InRange(-2.0, 3.0));
   s.Add("leaves.depthless.enabled", &depthless_leaves, "green regions without any depth (leaves seen edge-on) are leaves of their own (beyond the paper)");
   s.Add("leaves.depthless.pixel_threshold", &depthless_threshold, "colour index a depthless pixel needs (stricter than vegetation.pixel_threshold: the ground beyond range has no depth either)", InRange(-2.0, 3.0));
   s.Add("leaves.depthless.green_blobs", &green_blobs, "green blobs with depth that failed the segment test join the vegetation");
@@ -59,7 +61,13 @@ void LeavesOptions::Declare(OptionSet& s) {
   s.Add("leaves.snake.fill_px", &fill_px, "rings of unclaimed vegetation that go to the adjacent leaf (0 = none)", InRange(0, 50));
   s.Add("leaves.snake.fill_depth_m", &fill_depth_m, "largest depth step across which unclaimed vegetation joins a leaf, m", GreaterThan(0.0));
   s.Add("leaves.merge_iou", &merge_iou, "contours overlapping at this IoU are one leaf", InRange(0.05, 1.0));
+  s.Add("leaves.merge.enabled", &merge_surfaces, "merge adjacent leaves that one quadric surface fits as well as each alone (beyond the paper)");
+  s.Add("leaves.merge.max_rms_m", &merge_max_rms_m, "largest RMS residual of the joint quadric fit, m", GreaterThan(0.0));
+  s.Add("leaves.merge.max_ratio", &merge_max_ratio, "joint fit RMS at most this times the worse fit of the two alone", GreaterThan(0.0));
+  s.Add("leaves.merge.min_contact_px", &merge_min_contact_px, "4-neighbour pixel pairs two leaves must share to merge", AtLeast(1));
   s.Add("leaves.min_leaf_px", &min_leaf_px, "smaller leaves are dropped, px", AtLeast(1));
+  s.AddChoice("leaves.area.surface", &area_surface, {{"quadric", AreaSurface::kQuadric}, {"mesh", AreaSurface::kMesh}},
+              "surface whose area is the leaf's: quadric (fitted to the leaf's points, each pixel's ray meets it) or mesh (smoothed depth)");
   s.Add("leaves.area.smooth_sigma_px", &smooth_sigma_px, "depth smoothing inside a leaf before triangulation, px", InRange(0.0, 10.0));
   s.Add("leaves.area.max_stretch", &area_max_stretch, "a pixel's surface patch is at most this times its fronto-parallel footprint", AtLeast(1.0));
   s.Add("leaves.camera_pitch_deg", &camera_pitch_deg, "camera pitch below horizontal (no roll), for angles to vertical", InRange(-90.0, 90.0));
@@ -211,6 +219,92 @@ void Gvf(const cv::Mat& edge, double mu, int iterations, cv::Mat* u_out, cv::Mat
 
 int Sign(float x) { return (x > 0) - (x < 0); }
 
+// A leaf's surface: its PCA frame (rows of `frame`: longest axis, second axis, normal; origin
+// at the mean) and a height over the PCA plane h = c0 + c1 a + c2 b (+ c3 a^2 + c4 ab + c5 b^2).
+// The plane of PCA alone flattens a cupped or twisted blade; a quadric follows midrib bend,
+// cupping and a moderate twist, and noise averages out over the whole leaf instead of a few
+// pixels. Eigen has the solvers; the model is ours (PCL's MLS fits local patches, not one leaf).
+struct Surface {
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d frame = Eigen::Matrix3d::Identity();
+  Eigen::Matrix<double, 6, 1> c = Eigen::Matrix<double, 6, 1>::Zero();
+  double rms = 0;
+  bool ok = false;
+};
+
+Surface FitSurface(const std::vector<Eigen::Vector3d>& pts, bool robust) {
+  Surface s;
+  if (pts.size() < 3) return s;
+  for (const auto& q : pts) s.mean += q;
+  s.mean /= double(pts.size());
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (const auto& q : pts) cov += (q - s.mean) * (q - s.mean).transpose();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
+  s.frame.row(0) = eig.eigenvectors().col(2).transpose();
+  s.frame.row(1) = eig.eigenvectors().col(1).transpose();
+  s.frame.row(2) = eig.eigenvectors().col(0).transpose();
+  const int terms = pts.size() >= 12 ? 6 : 3;  // too few points for curvature: the plane
+  std::vector<Eigen::Vector3d> local(pts.size());
+  for (size_t k = 0; k < pts.size(); ++k) local[k] = s.frame * (pts[k] - s.mean);
+  std::vector<char> use(pts.size(), 1);
+  for (int pass = 0; pass < (robust ? 2 : 1); ++pass) {
+    Eigen::Matrix<double, 6, 6> ata = Eigen::Matrix<double, 6, 6>::Zero();
+    Eigen::Matrix<double, 6, 1> atb = Eigen::Matrix<double, 6, 1>::Zero();
+    for (size_t k = 0; k < local.size(); ++k) {
+      if (!use[k]) continue;
+      const double a = local[k].x(), b = local[k].y();
+      Eigen::Matrix<double, 6, 1> row;
+      row << 1, a, b, a * a, a * b, b * b;
+      ata += row * row.transpose();
+      atb += row * local[k].z();
+    }
+    const Eigen::Matrix<double, 6, 1> c = [&] {
+      Eigen::Matrix<double, 6, 1> out = Eigen::Matrix<double, 6, 1>::Zero();
+      out.head(terms) = ata.topLeftCorner(terms, terms).ldlt().solve(atb.head(terms));
+      return out;
+    }();
+    if (!c.allFinite()) return s;
+    s.c = c;
+    double ss = 0;
+    int m = 0;
+    std::vector<double> res(local.size());
+    for (size_t k = 0; k < local.size(); ++k) {
+      const double a = local[k].x(), b = local[k].y();
+      res[k] = local[k].z() - (c(0) + c(1) * a + c(2) * b + c(3) * a * a + c(4) * a * b + c(5) * b * b);
+      if (use[k]) ss += res[k] * res[k], ++m;
+    }
+    s.rms = std::sqrt(ss / std::max(m, 1));
+    // One refit without the points over 2.5 RMS off (mixed-depth rim pixels, a strip of the leaf
+    // behind): they pull a least-squares surface towards them.
+    for (size_t k = 0; k < local.size(); ++k) use[k] = std::abs(res[k]) <= 2.5 * s.rms;
+  }
+  s.ok = true;
+  return s;
+}
+
+// Depth along the ray (x/z, y/z, 1) where it meets the surface, by Newton from the PCA plane;
+// `cos_incidence` gets |cos| of the angle between the ray and the surface normal there.
+double RayDepth(const Surface& s, const Eigen::Vector3d& ray, double* cos_incidence) {
+  const Eigen::Vector3d o = s.frame * (-s.mean), l = s.frame * ray;
+  const auto& c = s.c;
+  double t = s.mean.z();
+  const double den = l.z() - c(1) * l.x() - c(2) * l.y();
+  if (std::abs(den) > 1e-6) t = (c(0) + c(1) * o.x() + c(2) * o.y() - o.z()) / den;
+  double ga = c(1), gb = c(2);
+  for (int it = 0; it < 6; ++it) {
+    const double a = o.x() + t * l.x(), b = o.y() + t * l.y(), hh = o.z() + t * l.z();
+    ga = c(1) + 2 * c(3) * a + c(4) * b;
+    gb = c(2) + c(4) * a + 2 * c(5) * b;
+    const double g = hh - (c(0) + c(1) * a + c(2) * b + c(3) * a * a + c(4) * a * b + c(5) * b * b);
+    const double dg = l.z() - ga * l.x() - gb * l.y();
+    if (std::abs(dg) < 1e-9) break;
+    t -= g / dg;
+  }
+  const Eigen::Vector3d normal = Eigen::Vector3d(-ga, -gb, 1).normalized();
+  *cos_incidence = std::abs(normal.dot(l.normalized()));
+  return t;
+}
+
 }  // namespace
 
 LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
@@ -313,7 +407,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
       cv::dilate(res.vegetation, grown, k3);
       const uint8_t* gr = grown.ptr<uint8_t>(0);
       for (size_t i = 0; i < n; ++i)
-        if (gr[i] && !veg[i] && !(f.z[i] > 0) && !depthless[i] && pixel_index[i] >= o.pixel_threshold) veg[i] = 255;
+        if (gr[i] && !veg[i] && !(f.z[i] > 0) && !depthless[i] && pixel_index[i] >= o.hole_threshold) veg[i] = 255;
     }
   }
   res.times.vegetation_ms = Ms(t);
@@ -525,6 +619,75 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
       if (!changed) break;
     }
   }
+  // Beyond the paper: a leaf that got two centres of divergence (a fold, a twist, a petiole's
+  // shadow in the depth) can end up as two contours that meet without a depth edge between them.
+  // Adjacent leaves merge when one quadric surface fits their joint points about as well as the
+  // worse of the two alone (merge.max_ratio) and well in absolute terms (merge.max_rms_m); two
+  // different leaves that touch meet at an angle or a step, which a single quadric cannot follow.
+  // Best pair first, then the fits are redone for the merged leaf.
+  if (o.merge_surfaces) {
+    int* own = owner.ptr<int>(0);
+    const int groups = static_cast<int>(masks.size());
+    std::map<std::pair<int, int>, int> contact;
+    for (int r = 0; r + 1 < h; ++r)
+      for (int c = 0; c + 1 < w; ++c) {
+        const size_t i = static_cast<size_t>(r) * w + c;
+        if (own[i] < 0) continue;
+        for (size_t j : {i + 1, i + w}) {
+          const int a = own[i], b = own[j];
+          if (b >= 0 && b != a) ++contact[{std::min(a, b), std::max(a, b)}];
+        }
+      }
+    std::vector<std::vector<Eigen::Vector3d>> pts(groups);
+    for (size_t i = 0; i < n; ++i)
+      if (own[i] >= 0 && f.z[i] > 0) pts[own[i]].emplace_back(f.x[i], f.y[i], f.z[i]);
+    std::vector<double> rms(groups, -1);
+    constexpr size_t kMinPoints = 12;  // fewer leave the quadric's six terms undetermined
+    for (int k = 0; k < groups; ++k)
+      if (pts[k].size() >= kMinPoints) rms[k] = FitSurface(pts[k], false).rms;
+    std::map<std::pair<int, int>, double> joint;  // cache of joint fits
+    std::vector<int> merged_into(groups);
+    std::iota(merged_into.begin(), merged_into.end(), 0);
+    for (;;) {
+      double best_score = 0;
+      std::pair<int, int> best{-1, -1};
+      for (const auto& [key, count] : contact) {
+        const auto [a, b] = key;
+        if (count < o.merge_min_contact_px || rms[a] < 0 || rms[b] < 0) continue;
+        auto it = joint.find(key);
+        if (it == joint.end()) {
+          std::vector<Eigen::Vector3d> both = pts[a];
+          both.insert(both.end(), pts[b].begin(), pts[b].end());
+          it = joint.emplace(key, FitSurface(both, false).rms).first;
+        }
+        const double score = it->second / std::max({rms[a], rms[b], 1e-4});
+        if (it->second <= o.merge_max_rms_m && score <= o.merge_max_ratio && (best.first < 0 || score < best_score)) best_score = score, best = key;
+      }
+      if (best.first < 0) break;
+      const auto [a, b] = best;
+      pts[a].insert(pts[a].end(), pts[b].begin(), pts[b].end());
+      pts[b].clear();
+      rms[a] = joint[best];
+      rms[b] = -1;
+      merged_into[b] = a;
+      parent[b] = a;
+      std::map<std::pair<int, int>, int> next;
+      for (const auto& [key, count] : contact) {
+        int x = key.first == b ? a : key.first, y = key.second == b ? a : key.second;
+        if (x == y) continue;
+        next[{std::min(x, y), std::max(x, y)}] += count;
+      }
+      contact.swap(next);
+      for (auto it = joint.begin(); it != joint.end();)
+        it = (it->first.first == a || it->first.second == a || it->first.first == b || it->first.second == b) ? joint.erase(it) : std::next(it);
+    }
+    for (size_t i = 0; i < n; ++i)
+      if (own[i] >= 0) {
+        int k = own[i];
+        while (merged_into[k] != k) k = merged_into[k];
+        own[i] = k;
+      }
+  }
   // The depthless leaves, each its own instance, and part of the vegetation from here on.
   if (depthless_count > 0) {
     const int first = static_cast<int>(masks.size());
@@ -610,6 +773,34 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     const Eigen::Vector3d nw = world_from_camera * normal;
     L.angle_deg = std::acos(std::clamp(std::abs(nw.z()), 0.0, 1.0)) * 180.0 / M_PI;
 
+    if (o.area_surface == AreaSurface::kQuadric) {
+      // Area: a quadric fitted to the leaf's points; each pixel of the mask, with depth or
+      // without, is the patch its ray cuts from that surface: the fronto-parallel footprint
+      // (z/fx)(z/fy) times cos(ray to optical axis) / cos(ray to surface normal). Holes and
+      // rims without depth count at the fitted depth instead of a neighbour's, and the noise of
+      // single pixels averages out over the whole leaf.
+      std::vector<Eigen::Vector3d> pts;
+      pts.reserve(L.points);
+      float zmin = 1e9f, zmax = 0;
+      for (int i : mem)
+        if (f.z[i] > 0) pts.emplace_back(f.x[i], f.y[i], f.z[i]), zmin = std::min(zmin, f.z[i]), zmax = std::max(zmax, f.z[i]);
+      const Surface sf = FitSurface(pts, true);
+      double area = 0;
+      for (int i : mem) {
+        const Eigen::Vector3d d = ray(i % w + 0.5, i / w + 0.5);
+        double cos_incidence = 1;
+        double z = sf.ok ? RayDepth(sf, d, &cos_incidence) : mean.z();
+        if (!std::isfinite(z) || !std::isfinite(cos_incidence)) z = mean.z(), cos_incidence = 1;
+        // A ray nearly parallel to a steep leaf meets the surface far away: keep the depth
+        // within the depths the leaf was seen at.
+        z = std::clamp(z, double(zmin), double(zmax));
+        // The patch is capped at area.max_stretch times its footprint, as for the mesh.
+        const double stretch = std::min(1.0 / (d.norm() * std::max(cos_incidence, 1e-6)), o.area_max_stretch);
+        area += (z / fx) * (z / fy) * stretch;
+      }
+      L.area_cm2 = area * 1e4;
+      continue;
+    }
     // Area: depth inside the leaf smoothed by normalised convolution (holes filled from their
     // neighbours, or from the PCA plane where none is near), then each pixel's square footprint,
     // its four corners back-projected at the averaged depth of the pixels that share them, is

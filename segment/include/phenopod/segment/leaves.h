@@ -22,6 +22,7 @@ namespace phenopod {
 
 enum class VegetationIndex { kExG, kExGR, kNGRDI };
 enum class MeanShiftImpl { kGrey, kOpenCv };
+enum class AreaSurface { kQuadric, kMesh };
 
 struct LeavesOptions {
   static constexpr const char* kSection = "segment";  // keys live under segment.leaves
@@ -38,6 +39,7 @@ struct LeavesOptions {
   double segment_threshold = 0.25; // segment is vegetation when its mean index >= this
   double pixel_threshold = 0.15;   // and a pixel in it when its own index >= this
   int hole_growth_px = 4;          // vegetation grows into green pixels without depth (beyond the paper)
+  double hole_threshold = 0.22;    // colour index a depthless pixel needs to join by that growth (moss-tinted ground 0.21 median)
   bool depthless_leaves = true;    // green regions without depth (edge-on leaves) are leaves (beyond the paper)
   bool green_blobs = true;         // the same test finds green blobs with depth that failed the segment test
   double depthless_threshold = 0.25;  // colour index a depthless pixel needs
@@ -60,8 +62,13 @@ struct LeavesOptions {
   int fill_px = 4;                 // unclaimed vegetation goes to the adjacent leaf, this many pixel rings
   double fill_depth_m = 0.01;      // across depth steps no larger than this
   double merge_iou = 0.5;          // contours of one leaf converging on each other are merged
+  bool merge_surfaces = true;      // adjacent leaves whose points one quadric fits as well as each alone are one leaf
+  double merge_max_rms_m = 0.0045; // ... when that joint fit's RMS residual is at most this
+  double merge_max_ratio = 1.05;   // ... and at most this times the worse of the two fits alone
+  int merge_min_contact_px = 5;    // ... and they share at least this many 4-neighbour pixel pairs
   int min_leaf_px = 60;            // smaller leaves are dropped (the paper ignored small leaves)
-  double smooth_sigma_px = 2.0;    // depth smoothing inside a leaf before triangulation
+  AreaSurface area_surface = AreaSurface::kQuadric;  // leaf surface the area integrates: fitted quadric, or the smoothed depth mesh
+  double smooth_sigma_px = 2.0;    // depth smoothing inside a leaf before triangulation (area.surface mesh)
   double area_max_stretch = 2.0;   // a pixel's patch at most this times its fronto-parallel footprint (the Kinect: no return beyond 60 deg)
   double camera_pitch_deg = 30;    // camera looks this far down with no roll (angles to vertical)
 
