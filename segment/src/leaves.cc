@@ -61,6 +61,8 @@ void LeavesOptions::Declare(OptionSet& s) {
   s.Add("leaves.snake.fill_px", &fill_px, "rings of unclaimed vegetation that go to the adjacent leaf (0 = none)", InRange(0, 50));
   s.Add("leaves.snake.fill_depth_m", &fill_depth_m, "largest depth step across which unclaimed vegetation joins a leaf, m", GreaterThan(0.0));
   s.Add("leaves.merge_iou", &merge_iou, "contours overlapping at this IoU are one leaf", InRange(0.05, 1.0));
+  s.Add("leaves.split.enabled", &split_depth_steps, "split a leaf whose depth pixels fall apart into parts of min_leaf_px across depth steps (beyond the paper)");
+  s.Add("leaves.split.step_m", &split_step_m, "depth step between 4-neighbours that separates the parts, m", GreaterThan(0.0));
   s.Add("leaves.merge.enabled", &merge_surfaces, "merge adjacent leaves that one quadric surface fits as well as each alone (beyond the paper)");
   s.Add("leaves.merge.max_rms_m", &merge_max_rms_m, "largest RMS residual of the joint quadric fit, m", GreaterThan(0.0));
   s.Add("leaves.merge.max_ratio", &merge_max_ratio, "joint fit RMS at most this times the worse fit of the two alone", GreaterThan(0.0));
@@ -618,6 +620,61 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
       std::copy(next.begin(), next.end(), own);
       if (!changed) break;
     }
+  }
+  // Beyond the paper: a contour that crossed a depth edge holds part of another leaf, most often
+  // a small leaf behind whose own rim lost its depth (then no GVF edge stops the contour).
+  // Within each leaf, depth pixels are joined across 4-neighbour steps of at most
+  // split.step_m; when two or more of the parts have min_leaf_px each, every pixel of the leaf
+  // goes to the part nearest to it inside the leaf (geodesic), and each part is a leaf.
+  if (o.split_depth_steps) {
+    int* own = owner.ptr<int>(0);
+    std::vector<int> part(n, -1), uf(n);
+    std::iota(uf.begin(), uf.end(), 0);
+    auto find = [&](int x) {
+      while (uf[x] != x) x = uf[x] = uf[uf[x]];
+      return x;
+    };
+    const float step = static_cast<float>(o.split_step_m);
+    for (int r = 0; r < h; ++r)
+      for (int c = 0; c < w; ++c) {
+        const size_t i = static_cast<size_t>(r) * w + c;
+        if (own[i] < 0 || !(f.z[i] > 0)) continue;
+        if (c + 1 < w && own[i + 1] == own[i] && f.z[i + 1] > 0 && std::abs(f.z[i + 1] - f.z[i]) <= step) uf[find(int(i + 1))] = find(int(i));
+        if (r + 1 < h && own[i + w] == own[i] && f.z[i + w] > 0 && std::abs(f.z[i + w] - f.z[i]) <= step) uf[find(int(i + w))] = find(int(i));
+      }
+    std::vector<int> size(n, 0);
+    for (size_t i = 0; i < n; ++i)
+      if (own[i] >= 0 && f.z[i] > 0) ++size[find(int(i))];
+    // Large parts per leaf; a leaf with two or more is split.
+    std::map<int, std::vector<int>> large;  // leaf -> roots of its large parts
+    for (size_t i = 0; i < n; ++i)
+      if (own[i] >= 0 && f.z[i] > 0 && find(int(i)) == int(i) && size[i] >= o.min_leaf_px) large[own[i]].push_back(int(i));
+    std::vector<int> label(n, -1), queue;
+    for (const auto& [leaf, roots] : large) {
+      if (roots.size() < 2) continue;
+      for (size_t k = 0; k < roots.size(); ++k) {
+        // The largest part keeps the leaf's index; the others become new leaves.
+        int group = leaf;
+        if (k > 0) {
+          group = static_cast<int>(masks.size());
+          masks.emplace_back();
+          mask_area.push_back(0);
+          boxes.emplace_back();
+          parent.push_back(group);
+        }
+        part[roots[k]] = group;
+      }
+    }
+    for (size_t i = 0; i < n; ++i)
+      if (own[i] >= 0 && f.z[i] > 0 && part[find(int(i))] >= 0) label[i] = part[find(int(i))], queue.push_back(int(i));
+    // Breadth-first from the parts over the rest of their leaf.
+    for (size_t q = 0; q < queue.size(); ++q) {
+      const int i = queue[q], x = i % w, y = i / w;
+      for (int j : {x > 0 ? i - 1 : -1, x + 1 < w ? i + 1 : -1, y > 0 ? i - w : -1, y + 1 < h ? i + w : -1})
+        if (j >= 0 && label[j] < 0 && own[j] == own[i]) label[j] = label[i], queue.push_back(j);
+    }
+    for (size_t i = 0; i < n; ++i)
+      if (label[i] >= 0) own[i] = label[i];
   }
   // Beyond the paper: a leaf that got two centres of divergence (a fold, a twist, a petiole's
   // shadow in the depth) can end up as two contours that meet without a depth edge between them.

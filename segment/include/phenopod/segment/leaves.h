@@ -62,6 +62,8 @@ struct LeavesOptions {
   int fill_px = 4;                 // unclaimed vegetation goes to the adjacent leaf, this many pixel rings
   double fill_depth_m = 0.01;      // across depth steps no larger than this
   double merge_iou = 0.5;          // contours of one leaf converging on each other are merged
+  bool split_depth_steps = true;   // a leaf whose depth falls apart into parts across steps is split into them
+  double split_step_m = 0.015;     // ... a step between 4-neighbours larger than this
   bool merge_surfaces = true;      // adjacent leaves whose points one quadric fits as well as each alone are one leaf
   double merge_max_rms_m = 0.0045; // ... when that joint fit's RMS residual is at most this
   double merge_max_ratio = 1.05;   // ... and at most this times the worse of the two fits alone
