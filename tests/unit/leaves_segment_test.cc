@@ -2,6 +2,8 @@
 // greenhouse frame (segmentation rate, failures, over-segmentation bounded by measured figures).
 #include <gtest/gtest.h>
 
+#include <Eigen/Core>
+
 #include <cmath>
 #include <map>
 
@@ -51,6 +53,35 @@ TEST(LeavesMeasure, FrontoParallelSquareAreaAndAngle) {
   constexpr double kAngleToleranceDeg = 1.0;
   EXPECT_NEAR(r.leaves[0].angle_deg, 60.0, kAngleToleranceDeg);
   EXPECT_NEAR(r.leaves[0].u_px, c0 + px / 2.0, 2.0);
+}
+
+// A square of side 12 cm on a plane turned 45 degrees about the camera's vertical axis, with a
+// 6x6 pixel hole in its depth: the area is the square's (the quadric surface fills the hole at
+// the plane's depth, and 45 degrees stretches each pixel's footprint by sqrt(2)); its 8 cm depth
+// spread must not leave it in pieces.
+TEST(LeavesMeasure, TiltedSquareWithDepthHoleArea) {
+  LeafFrame f = Blank(2.0f);
+  const double s = 0.12, k = std::sqrt(0.5);
+  const Eigen::Vector3d p0(0.0, 0.0, 1.0), e1(k, 0, k), e2(0, 1, 0), normal = e1.cross(e2);
+  int hole_r = -1, hole_c = -1;
+  for (int r = 0; r < 480; ++r)
+    for (int c = 0; c < 640; ++c) {
+      const Eigen::Vector3d d((c + 0.5 - kCx) / kF, (r + 0.5 - kCy) / kF, 1.0);
+      const double t = normal.dot(p0) / normal.dot(d);
+      const Eigen::Vector3d x = t * d;
+      if (std::abs((x - p0).dot(e1)) > s / 2 || std::abs((x - p0).dot(e2)) > s / 2) continue;
+      const size_t i = r * 640 + c;
+      f.x[i] = float(x.x()), f.y[i] = float(x.y()), f.z[i] = float(x.z());
+      f.red[i] = 40, f.green[i] = 120, f.blue[i] = 30;
+      if (hole_r < 0) hole_r = r + 30, hole_c = c + 20;
+    }
+  for (int r = hole_r; r < hole_r + 6; ++r)
+    for (int c = hole_c; c < hole_c + 6; ++c) f.x[r * 640 + c] = f.y[r * 640 + c] = f.z[r * 640 + c] = NAN;
+  const LeafResult r = SegmentLeaves(f, LeavesOptions{});
+  ASSERT_EQ(r.leaves.size(), 1u);
+  const double truth_cm2 = s * s * 1e4;
+  constexpr double kAreaTolerance = 0.05;  // border pixels the contour keeps or loses
+  EXPECT_NEAR(r.leaves[0].area_cm2, truth_cm2, kAreaTolerance * truth_cm2);
 }
 
 // A leaf seen edge-on has no depth at all: a green patch without depth beside a leaf with depth
