@@ -246,9 +246,14 @@ Surface FitSurface(const std::vector<Eigen::Vector3d>& pts, bool robust) {
   s.frame.row(1) = eig.eigenvectors().col(1).transpose();
   s.frame.row(2) = eig.eigenvectors().col(0).transpose();
   const int terms = pts.size() >= 12 ? 6 : 3;  // too few points for curvature: the plane
-  std::vector<Eigen::Vector3d> local(pts.size());
+  // Scratch kept across calls and frames (here and in the split and merge steps below): on the
+  // bench machine the page faults of fresh buffers cost more than the arithmetic.
+  thread_local std::vector<Eigen::Vector3d> local;
+  thread_local std::vector<char> use;
+  thread_local std::vector<double> res;
+  local.resize(pts.size());
   for (size_t k = 0; k < pts.size(); ++k) local[k] = s.frame * (pts[k] - s.mean);
-  std::vector<char> use(pts.size(), 1);
+  use.assign(pts.size(), 1);
   for (int pass = 0; pass < (robust ? 2 : 1); ++pass) {
     Eigen::Matrix<double, 6, 6> ata = Eigen::Matrix<double, 6, 6>::Zero();
     Eigen::Matrix<double, 6, 1> atb = Eigen::Matrix<double, 6, 1>::Zero();
@@ -269,7 +274,7 @@ Surface FitSurface(const std::vector<Eigen::Vector3d>& pts, bool robust) {
     s.c = c;
     double ss = 0;
     int m = 0;
-    std::vector<double> res(local.size());
+    res.resize(local.size());
     for (size_t k = 0; k < local.size(); ++k) {
       const double a = local[k].x(), b = local[k].y();
       res[k] = local[k].z() - (c(0) + c(1) * a + c(2) * b + c(3) * a * a + c(4) * a * b + c(5) * b * b);
@@ -628,7 +633,9 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   // goes to the part nearest to it inside the leaf (geodesic), and each part is a leaf.
   if (o.split_depth_steps) {
     int* own = owner.ptr<int>(0);
-    std::vector<int> part(n, -1), uf(n);
+    thread_local std::vector<int> part, uf, size, label, queue;
+    part.assign(n, -1);
+    uf.resize(n);
     std::iota(uf.begin(), uf.end(), 0);
     auto find = [&](int x) {
       while (uf[x] != x) x = uf[x] = uf[uf[x]];
@@ -642,14 +649,15 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
         if (c + 1 < w && own[i + 1] == own[i] && f.z[i + 1] > 0 && std::abs(f.z[i + 1] - f.z[i]) <= step) uf[find(int(i + 1))] = find(int(i));
         if (r + 1 < h && own[i + w] == own[i] && f.z[i + w] > 0 && std::abs(f.z[i + w] - f.z[i]) <= step) uf[find(int(i + w))] = find(int(i));
       }
-    std::vector<int> size(n, 0);
+    size.assign(n, 0);
     for (size_t i = 0; i < n; ++i)
       if (own[i] >= 0 && f.z[i] > 0) ++size[find(int(i))];
     // Large parts per leaf; a leaf with two or more is split.
     std::map<int, std::vector<int>> large;  // leaf -> roots of its large parts
     for (size_t i = 0; i < n; ++i)
       if (own[i] >= 0 && f.z[i] > 0 && find(int(i)) == int(i) && size[i] >= o.min_leaf_px) large[own[i]].push_back(int(i));
-    std::vector<int> label(n, -1), queue;
+    label.assign(n, -1);
+    queue.clear();
     for (const auto& [leaf, roots] : large) {
       if (roots.size() < 2) continue;
       for (size_t k = 0; k < roots.size(); ++k) {
@@ -695,7 +703,10 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
           if (b >= 0 && b != a) ++contact[{std::min(a, b), std::max(a, b)}];
         }
       }
-    std::vector<std::vector<Eigen::Vector3d>> pts(groups);
+    thread_local std::vector<std::vector<Eigen::Vector3d>> pts;
+    thread_local std::vector<Eigen::Vector3d> both;
+    if (int(pts.size()) < groups) pts.resize(groups);
+    for (auto& p : pts) p.clear();
     for (size_t i = 0; i < n; ++i)
       if (own[i] >= 0 && f.z[i] > 0) pts[own[i]].emplace_back(f.x[i], f.y[i], f.z[i]);
     std::vector<double> rms(groups, -1);
@@ -713,7 +724,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
         if (count < o.merge_min_contact_px || rms[a] < 0 || rms[b] < 0) continue;
         auto it = joint.find(key);
         if (it == joint.end()) {
-          std::vector<Eigen::Vector3d> both = pts[a];
+          both.assign(pts[a].begin(), pts[a].end());
           both.insert(both.end(), pts[b].begin(), pts[b].end());
           it = joint.emplace(key, FitSurface(both, false).rms).first;
         }
@@ -836,8 +847,8 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
       // (z/fx)(z/fy) times cos(ray to optical axis) / cos(ray to surface normal). Holes and
       // rims without depth count at the fitted depth instead of a neighbour's, and the noise of
       // single pixels averages out over the whole leaf.
-      std::vector<Eigen::Vector3d> pts;
-      pts.reserve(L.points);
+      thread_local std::vector<Eigen::Vector3d> pts;
+      pts.clear();
       float zmin = 1e9f, zmax = 0;
       for (int i : mem)
         if (f.z[i] > 0) pts.emplace_back(f.x[i], f.y[i], f.z[i]), zmin = std::min(zmin, f.z[i]), zmax = std::max(zmax, f.z[i]);
