@@ -255,15 +255,24 @@ Surface FitSurface(const std::vector<Eigen::Vector3d>& pts, bool robust) {
   for (size_t k = 0; k < pts.size(); ++k) local[k] = s.frame * (pts[k] - s.mean);
   use.assign(pts.size(), 1);
   for (int pass = 0; pass < (robust ? 2 : 1); ++pass) {
-    Eigen::Matrix<double, 6, 6> ata = Eigen::Matrix<double, 6, 6>::Zero();
-    Eigen::Matrix<double, 6, 1> atb = Eigen::Matrix<double, 6, 1>::Zero();
+    // The upper triangle only (21 of the 36 sums), mirrored after: each sum is the same
+    // products added in the same order, so the fit is bit-identical to the full outer product.
+    double up[21] = {0}, rhs[6] = {0};
     for (size_t k = 0; k < local.size(); ++k) {
       if (!use[k]) continue;
-      const double a = local[k].x(), b = local[k].y();
-      Eigen::Matrix<double, 6, 1> row;
-      row << 1, a, b, a * a, a * b, b * b;
-      ata += row * row.transpose();
-      atb += row * local[k].z();
+      const double a = local[k].x(), b = local[k].y(), z = local[k].z();
+      const double row[6] = {1, a, b, a * a, a * b, b * b};
+      int e = 0;
+      for (int i = 0; i < 6; ++i) {
+        for (int j = i; j < 6; ++j) up[e++] += row[i] * row[j];
+        rhs[i] += row[i] * z;
+      }
+    }
+    Eigen::Matrix<double, 6, 6> ata;
+    Eigen::Matrix<double, 6, 1> atb;
+    for (int i = 0, e = 0; i < 6; ++i) {
+      for (int j = i; j < 6; ++j, ++e) ata(i, j) = ata(j, i) = up[e];
+      atb(i) = rhs[i];
     }
     const Eigen::Matrix<double, 6, 1> c = [&] {
       Eigen::Matrix<double, 6, 1> out = Eigen::Matrix<double, 6, 1>::Zero();
@@ -631,32 +640,43 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   // Within each leaf, depth pixels are joined across 4-neighbour steps of at most
   // split.step_m; when two or more of the parts have min_leaf_px each, every pixel of the leaf
   // goes to the part nearest to it inside the leaf (geodesic), and each part is a leaf.
+  // The leaves hold about 6 % of a frame's pixels: the split, merge and measure passes walk
+  // this ascending list of them instead of the whole image (same order, same results). Their
+  // per-pixel scratch is set at these pixels only and never read elsewhere.
+  thread_local std::vector<int> owned;
+  owned.clear();
+  {
+    const int* own = owner.ptr<int>(0);
+    for (size_t i = 0; i < n; ++i)
+      if (own[i] >= 0) owned.push_back(int(i));
+  }
   if (o.split_depth_steps) {
     int* own = owner.ptr<int>(0);
     thread_local std::vector<int> part, uf, size, label, queue;
-    part.assign(n, -1);
+    part.resize(n);
     uf.resize(n);
-    std::iota(uf.begin(), uf.end(), 0);
+    size.resize(n);
+    label.resize(n);
+    for (int i : owned) part[i] = -1, uf[i] = i, size[i] = 0, label[i] = -1;
     auto find = [&](int x) {
       while (uf[x] != x) x = uf[x] = uf[uf[x]];
       return x;
     };
     const float step = static_cast<float>(o.split_step_m);
-    for (int r = 0; r < h; ++r)
-      for (int c = 0; c < w; ++c) {
-        const size_t i = static_cast<size_t>(r) * w + c;
-        if (own[i] < 0 || !(f.z[i] > 0)) continue;
-        if (c + 1 < w && own[i + 1] == own[i] && f.z[i + 1] > 0 && std::abs(f.z[i + 1] - f.z[i]) <= step) uf[find(int(i + 1))] = find(int(i));
-        if (r + 1 < h && own[i + w] == own[i] && f.z[i + w] > 0 && std::abs(f.z[i + w] - f.z[i]) <= step) uf[find(int(i + w))] = find(int(i));
-      }
-    size.assign(n, 0);
-    for (size_t i = 0; i < n; ++i)
-      if (own[i] >= 0 && f.z[i] > 0) ++size[find(int(i))];
+    for (const int ii : owned) {
+      const size_t i = size_t(ii);
+      const int r = ii / w, c = ii % w;
+      if (!(f.z[i] > 0)) continue;
+      if (c + 1 < w && own[i + 1] == own[i] && f.z[i + 1] > 0 && std::abs(f.z[i + 1] - f.z[i]) <= step) uf[find(int(i + 1))] = find(int(i));
+      if (r + 1 < h && own[i + w] == own[i] && f.z[i + w] > 0 && std::abs(f.z[i + w] - f.z[i]) <= step) uf[find(int(i + w))] = find(int(i));
+    }
+    // Each depth pixel's root, once (the passes below read it three times).
+    for (const int i : owned)
+      if (f.z[i] > 0) ++size[uf[i] = find(i)];
     // Large parts per leaf; a leaf with two or more is split.
     std::map<int, std::vector<int>> large;  // leaf -> roots of its large parts
-    for (size_t i = 0; i < n; ++i)
-      if (own[i] >= 0 && f.z[i] > 0 && find(int(i)) == int(i) && size[i] >= o.min_leaf_px) large[own[i]].push_back(int(i));
-    label.assign(n, -1);
+    for (const int i : owned)
+      if (f.z[i] > 0 && uf[i] == i && size[i] >= o.min_leaf_px) large[own[i]].push_back(i);
     queue.clear();
     for (const auto& [leaf, roots] : large) {
       if (roots.size() < 2) continue;
@@ -673,15 +693,15 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
         part[roots[k]] = group;
       }
     }
-    for (size_t i = 0; i < n; ++i)
-      if (own[i] >= 0 && f.z[i] > 0 && part[find(int(i))] >= 0) label[i] = part[find(int(i))], queue.push_back(int(i));
+    for (const int i : owned)
+      if (f.z[i] > 0 && part[uf[i]] >= 0) label[i] = part[uf[i]], queue.push_back(i);
     // Breadth-first from the parts over the rest of their leaf.
     for (size_t q = 0; q < queue.size(); ++q) {
       const int i = queue[q], x = i % w, y = i / w;
       for (int j : {x > 0 ? i - 1 : -1, x + 1 < w ? i + 1 : -1, y > 0 ? i - w : -1, y + 1 < h ? i + w : -1})
-        if (j >= 0 && label[j] < 0 && own[j] == own[i]) label[j] = label[i], queue.push_back(j);
+        if (j >= 0 && own[j] == own[i] && label[j] < 0) label[j] = label[i], queue.push_back(j);
     }
-    for (size_t i = 0; i < n; ++i)
+    for (const int i : owned)
       if (label[i] >= 0) own[i] = label[i];
   }
   // Beyond the paper: a leaf that got two centres of divergence (a fold, a twist, a petiole's
@@ -694,21 +714,20 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     int* own = owner.ptr<int>(0);
     const int groups = static_cast<int>(masks.size());
     std::map<std::pair<int, int>, int> contact;
-    for (int r = 0; r + 1 < h; ++r)
-      for (int c = 0; c + 1 < w; ++c) {
-        const size_t i = static_cast<size_t>(r) * w + c;
-        if (own[i] < 0) continue;
-        for (size_t j : {i + 1, i + w}) {
-          const int a = own[i], b = own[j];
-          if (b >= 0 && b != a) ++contact[{std::min(a, b), std::max(a, b)}];
-        }
+    for (const int ii : owned) {
+      const size_t i = size_t(ii);
+      if (ii / w + 1 >= h || ii % w + 1 >= w) continue;
+      for (size_t j : {i + 1, i + w}) {
+        const int a = own[i], b = own[j];
+        if (b >= 0 && b != a) ++contact[{std::min(a, b), std::max(a, b)}];
       }
+    }
     thread_local std::vector<std::vector<Eigen::Vector3d>> pts;
     thread_local std::vector<Eigen::Vector3d> both;
     if (int(pts.size()) < groups) pts.resize(groups);
     for (auto& p : pts) p.clear();
-    for (size_t i = 0; i < n; ++i)
-      if (own[i] >= 0 && f.z[i] > 0) pts[own[i]].emplace_back(f.x[i], f.y[i], f.z[i]);
+    for (const int i : owned)
+      if (f.z[i] > 0) pts[own[i]].emplace_back(f.x[i], f.y[i], f.z[i]);
     std::vector<double> rms(groups, -1);
     constexpr size_t kMinPoints = 12;  // fewer leave the quadric's six terms undetermined
     for (int k = 0; k < groups; ++k)
@@ -749,12 +768,11 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
       for (auto it = joint.begin(); it != joint.end();)
         it = (it->first.first == a || it->first.second == a || it->first.first == b || it->first.second == b) ? joint.erase(it) : std::next(it);
     }
-    for (size_t i = 0; i < n; ++i)
-      if (own[i] >= 0) {
-        int k = own[i];
-        while (merged_into[k] != k) k = merged_into[k];
-        own[i] = k;
-      }
+    for (const int i : owned) {
+      int k = own[i];
+      while (merged_into[k] != k) k = merged_into[k];
+      own[i] = k;
+    }
   }
   // The depthless leaves, each its own instance, and part of the vegetation from here on.
   if (depthless_count > 0) {
@@ -775,16 +793,16 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     if (parent[k] == int(k)) roots.push_back(int(k));
   std::vector<int> pixels(masks.size(), 0);
   const int* own = owner.ptr<int>(0);
+  owned.clear();  // the depthless leaves joined since
   for (size_t i = 0; i < n; ++i)
-    if (own[i] >= 0) ++pixels[own[i]];
+    if (own[i] >= 0) owned.push_back(int(i)), ++pixels[own[i]];
   std::vector<int> id_of(masks.size(), 0);
   int next_id = 0;
   for (int r : roots)
     if (pixels[r] >= o.min_leaf_px) id_of[r] = ++next_id;
   res.instances = cv::Mat(h, w, CV_16U, cv::Scalar(0));
   uint16_t* inst = res.instances.ptr<uint16_t>(0);
-  for (size_t i = 0; i < n; ++i)
-    if (own[i] >= 0) inst[i] = static_cast<uint16_t>(id_of[own[i]]);
+  for (const int i : owned) inst[i] = static_cast<uint16_t>(id_of[own[i]]);
 
   // Intrinsics from the organized cloud itself: x/z is linear in the column, y/z in the row.
   double sxx = 0, sx = 0, sxy = 0, sy = 0, cnt = 0, tyy = 0, ty = 0, tyz = 0, tz = 0;
@@ -809,8 +827,8 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   res.leaves.resize(next_id);
   std::vector<std::vector<int>> members(next_id + 1);
   std::vector<cv::Rect> leaf_box(next_id + 1);
-  for (size_t i = 0; i < n; ++i)
-    if (inst[i]) members[inst[i]].push_back(static_cast<int>(i));
+  for (const int i : owned)
+    if (inst[i]) members[inst[i]].push_back(i);
   for (int id = 1; id <= next_id; ++id) {
     LeafMeasure& L = res.leaves[id - 1];
     L.id = id;
@@ -931,16 +949,17 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   }
   // Occlusion guess and contours.
   std::vector<int> nearer(next_id + 1, 0);
-  for (int r = 1; r + 1 < h; ++r)
-    for (int c = 1; c + 1 < w; ++c) {
-      const size_t i = static_cast<size_t>(r) * w + c;
-      if (!inst[i] || !(f.z[i] > 0)) continue;
-      for (size_t j : {i + 1, i + w, i - 1, i - w})
-        if (inst[j] && inst[j] != inst[i] && f.z[j] > 0 && f.z[j] < f.z[i] - 0.004f) {
-          ++nearer[inst[i]];
-          break;
-        }
-    }
+  for (const int ii : owned) {
+    const size_t i = size_t(ii);
+    const int r = ii / w, c = ii % w;
+    if (r < 1 || r + 1 >= h || c < 1 || c + 1 >= w) continue;
+    if (!inst[i] || !(f.z[i] > 0)) continue;
+    for (size_t j : {i + 1, i + w, i - 1, i - w})
+      if (inst[j] && inst[j] != inst[i] && f.z[j] > 0 && f.z[j] < f.z[i] - 0.004f) {
+        ++nearer[inst[i]];
+        break;
+      }
+  }
   for (auto& L : res.leaves) {
     L.occluded = nearer[L.id] >= 4;
     const cv::Rect roi = cv::Rect(leaf_box[L.id].x - 1, leaf_box[L.id].y - 1, leaf_box[L.id].width + 2, leaf_box[L.id].height + 2) & cv::Rect(0, 0, w, h);
