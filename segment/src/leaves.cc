@@ -615,7 +615,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   {
     int* own = owner.ptr<int>(0);
     const float step = static_cast<float>(o.fill_depth_m);
-    std::vector<int> next;
+    thread_local std::vector<int> next;  // kept across frames: fresh pages cost more than the pass
     for (int ring = 0; ring < o.fill_px; ++ring) {
       next.assign(own, own + n);
       bool changed = false;
