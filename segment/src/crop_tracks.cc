@@ -73,6 +73,27 @@ int LinkScalar(const LinkInto& t) {
   return inside;
 }
 
+// The 3x4 product of eight points, in the order of Eigen's (((m0 x + m1 y) + m2 z) + m3, no
+// FMA), so the AVX2 kernels project exactly as the scalar ones. Shared by LinkAvx2 and VoteAvx2.
+struct Avx2Transform {
+  __m256 m[3][4];
+};
+
+__attribute__((target("avx2"), always_inline)) inline Avx2Transform BroadcastTransform(const float (&rows)[3][4]) {
+  Avx2Transform a;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 4; ++c) a.m[r][c] = _mm256_set1_ps(rows[r][c]);
+  return a;
+}
+
+__attribute__((target("avx2"), always_inline)) inline void TransformEight(const Avx2Transform& a, const float* x, const float* y,
+                                                                          const float* z, __m256 (&q)[3]) {
+  const __m256 px = _mm256_loadu_ps(x), py = _mm256_loadu_ps(y), pz = _mm256_loadu_ps(z);
+  for (int r = 0; r < 3; ++r)
+    q[r] = _mm256_add_ps(_mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(a.m[r][0], px), _mm256_mul_ps(a.m[r][1], py)), _mm256_mul_ps(a.m[r][2], pz)),
+                         a.m[r][3]);
+}
+
 // Eight points at a time (AVX2, chosen at run time): the product as VoteAvx2, the pinhole in
 // double four lanes at a time (the same operations as LinkScalar); the lookups in frame g stay
 // scalar for the points that fall inside. The scalar loop's double divisions were most of the
@@ -80,9 +101,7 @@ int LinkScalar(const LinkInto& t) {
 // each, same machine minutes apart): the across-frame steps per frame broccoli 0.75 -> 0.56 ms,
 // green bean 1.92 -> 1.46 ms.
 __attribute__((target("avx2"))) int LinkAvx2(const LinkInto& t) {
-  __m256 m[3][4];
-  for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 4; ++c) m[r][c] = _mm256_set1_ps(t.m[r][c]);
+  const Avx2Transform m = BroadcastTransform(t.m);
   const __m256d fx = _mm256_set1_pd(t.fx), fy = _mm256_set1_pd(t.fy), cx = _mm256_set1_pd(t.cx), cy = _mm256_set1_pd(t.cy);
   const __m256d zero = _mm256_setzero_pd(), wg = _mm256_set1_pd(t.width), hg = _mm256_set1_pd(t.height);
   alignas(32) int32_t js[8];
@@ -90,11 +109,8 @@ __attribute__((target("avx2"))) int LinkAvx2(const LinkInto& t) {
   int inside = 0;
   size_t e = 0;
   for (; e + 8 <= t.count; e += 8) {
-    const __m256 px = _mm256_loadu_ps(t.x + e), py = _mm256_loadu_ps(t.y + e), pz = _mm256_loadu_ps(t.z + e);
     __m256 q[3];
-    for (int r = 0; r < 3; ++r)
-      q[r] = _mm256_add_ps(_mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(m[r][0], px), _mm256_mul_ps(m[r][1], py)), _mm256_mul_ps(m[r][2], pz)),
-                           m[r][3]);
+    TransformEight(m, t.x + e, t.y + e, t.z + e, q);
     int mask = 0;
     for (int h = 0; h < 2; ++h) {
       const __m256d qx = _mm256_cvtps_pd(h ? _mm256_extractf128_ps(q[0], 1) : _mm256_castps256_ps128(q[0]));
@@ -163,9 +179,7 @@ void VoteScalar(const VoteInto& t) {
 // same votes; the frame-g lookups are masked gathers. Measured faster than VoteScalar, with
 // LinkAvx2 below (bench-tof, thread CPU time, same run; the two together).
 __attribute__((target("avx2"))) void VoteAvx2(const VoteInto& t) {
-  __m256 m[3][4];
-  for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 4; ++c) m[r][c] = _mm256_set1_ps(t.m[r][c]);
+  const Avx2Transform m = BroadcastTransform(t.m);
   const __m256 fx = _mm256_set1_ps(t.fx), fy = _mm256_set1_ps(t.fy), cx = _mm256_set1_ps(t.cx), cy = _mm256_set1_ps(t.cy);
   const __m256 zero = _mm256_setzero_ps(), wg = _mm256_set1_ps(t.width), hg = _mm256_set1_ps(t.height);
   const __m256 tol = _mm256_set1_ps(t.tol), abs_mask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
@@ -173,11 +187,8 @@ __attribute__((target("avx2"))) void VoteAvx2(const VoteInto& t) {
   const int* lab32 = reinterpret_cast<const int*>(t.labels);  // 4-byte reads: the label array is padded
   size_t e = 0;
   for (; e + 8 <= t.count; e += 8) {
-    const __m256 px = _mm256_loadu_ps(t.x + e), py = _mm256_loadu_ps(t.y + e), pz = _mm256_loadu_ps(t.z + e);
     __m256 q[3];
-    for (int r = 0; r < 3; ++r)
-      q[r] = _mm256_add_ps(_mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(m[r][0], px), _mm256_mul_ps(m[r][1], py)), _mm256_mul_ps(m[r][2], pz)),
-                           m[r][3]);
+    TransformEight(m, t.x + e, t.y + e, t.z + e, q);
     const __m256 u = _mm256_add_ps(_mm256_div_ps(_mm256_mul_ps(fx, q[0]), q[2]), cx);
     const __m256 v = _mm256_add_ps(_mm256_div_ps(_mm256_mul_ps(fy, q[1]), q[2]), cy);
     __m256 in = _mm256_cmp_ps(q[2], zero, _CMP_GT_OQ);
