@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <climits>
+#include <limits>
 #include <chrono>
 #include <ctime>
 #include <cmath>
@@ -81,6 +82,12 @@ void StemWidthOptions::Declare(OptionSet& s) {
   s.Add("track.merge_m", &track_merge_m, "tracks this close along the row, never seen in the same frame, are one stem (0 = off)", AtLeast(0.0));
   s.Add("track.min_spacing_m", &min_spacing_m, "of two stems closer than this along the row, the one seen in fewer frames is dropped (0 = off)", AtLeast(0.0));
   s.Add("track.max_width_change", &track_max_width_change, "a detection whose width differs from a track's median by more than this fraction is not that track's (0 = off)", AtLeast(0.0));
+  s.Add("track.max_lidar_gap_m", &track_max_lidar_gap_m, "a track farther than this (median over its frames) from the LIDAR's row returns is not a stem (0 = off)", AtLeast(0.0));
+  s.Add("track.max_lean", &track_max_lean, "a track whose median lean in the image (du/dv) is larger is a leaf, not a stem (0 = off)", AtLeast(0.0));
+  s.Add("lidar.band_m", &lidar_band_m, "row returns for the support check lie within this of the fitted row line", GreaterThan(0.0));
+  s.Add("lidar.camera_above_m", &camera_above_lidar_m, "the camera's height above the LIDAR's scan plane", AtLeast(0.0));
+  s.Add("lidar.camera_ahead_m", &camera_ahead_of_lidar_m, "the camera's offset ahead of the LIDAR along the row");
+  s.Add("track.lidar_gap_lean", &lidar_gap_lean, "carry a track's position down to the LIDAR's height along its lean in the image");
   s.Add("position.from_flow", &position_from_flow, "correct the encoder's travel by the tracked stems' motion for positions along the row");
   s.Add("track.min_frames", &min_track_frames, "frames a track needs to count as a stem", AtLeast(1));
   s.Add("track.trim_fraction", &trim_fraction, "fraction trimmed from each end for a stem's robust mean", InRange(0.0, 0.45));
@@ -151,9 +158,12 @@ EncoderSpeed::EncoderSpeed(const fs::path& file) {
   if (t_.empty()) throw InputError(file, "no encoder readings (only a header)");
 }
 
-std::optional<double> FitRowDistance(const std::vector<double>& angle, const std::vector<double>& range,
-                                     const StemWidthOptions& o, int* used) {
-  std::vector<double> xs, ys;
+namespace {
+
+// The row line lateral = a + b x fitted to one scan (IRLS with Huber weights); false when too few
+// row points. xs, ys: the camera-side band's points.
+bool FitRowLine(const std::vector<double>& angle, const std::vector<double>& range, const StemWidthOptions& o,
+                std::vector<double>& xs, std::vector<double>& ys, double* a_out, double* b_out) {
   for (size_t i = 0; i < angle.size(); ++i) {
     const double r = range[i];
     if (!(r > 0) || r < o.lidar_min_range_m) continue;
@@ -162,8 +172,7 @@ std::optional<double> FitRowDistance(const std::vector<double>& angle, const std
     xs.push_back(x);
     ys.push_back(lateral);
   }
-  if (used) *used = static_cast<int>(xs.size());
-  if (static_cast<int>(xs.size()) < o.lidar_min_points) return std::nullopt;
+  if (static_cast<int>(xs.size()) < o.lidar_min_points) return false;
   // Weighted robust regression lateral = a + b x (IRLS with Huber weights), started from the median:
   // the row's stems and leaves scatter about the line, with a long tail of stray returns.
   double a = Median(ys), b = 0;
@@ -183,7 +192,62 @@ std::optional<double> FitRowDistance(const std::vector<double>& angle, const std
     b = (sw * sxy - sx * sy) / det;
     a = (sy - b * sx) / sw;
   }
+  *a_out = a;
+  *b_out = b;
+  return true;
+}
+
+}  // namespace
+
+std::optional<double> FitRowDistance(const std::vector<double>& angle, const std::vector<double>& range,
+                                     const StemWidthOptions& o, int* used) {
+  std::vector<double> xs, ys;
+  double a = 0, b = 0;
+  const bool fitted = FitRowLine(angle, range, o, xs, ys, &a, &b);
+  if (used) *used = static_cast<int>(xs.size());
+  if (!fitted) return std::nullopt;
   return a / std::sqrt(1 + b * b);
+}
+
+namespace {
+
+std::vector<double> BandOf(const std::vector<double>& xs, const std::vector<double>& ys, double a, double b,
+                           const StemWidthOptions& o) {
+  std::vector<double> band;
+  for (size_t i = 0; i < xs.size(); ++i)
+    if (std::abs(ys[i] - a - b * xs[i]) < o.lidar_band_m) band.push_back(xs[i]);
+  std::sort(band.begin(), band.end());
+  return band;
+}
+
+}  // namespace
+
+std::vector<double> RowBandX(const std::vector<double>& angle, const std::vector<double>& range,
+                             const StemWidthOptions& o) {
+  std::vector<double> xs, ys;
+  double a = 0, b = 0;
+  if (!FitRowLine(angle, range, o, xs, ys, &a, &b)) return {};
+  return BandOf(xs, ys, a, b, o);
+}
+
+double NearestGap(const std::vector<double>& sorted_x, double x) {
+  double best = std::numeric_limits<double>::infinity();
+  const auto it = std::lower_bound(sorted_x.begin(), sorted_x.end(), x);
+  if (it != sorted_x.end()) best = *it - x;
+  if (it != sorted_x.begin()) best = std::min(best, x - *(it - 1));
+  return best;
+}
+
+double TrackLidarGap(const std::vector<LidarSupportFrame>& frames, double lean, double fx) {
+  std::vector<double> gaps;
+  for (const LidarSupportFrame& f : frames) {
+    if (f.band_x == nullptr) continue;
+    // Down the stem by dz_px rows its image column moves by lean dz_px, i.e. back along the
+    // row by that many pixels at the stem's depth (x = (cx - u) D / f).
+    gaps.push_back(NearestGap(*f.band_x, f.x_m - lean * f.dz_px * f.depth_m / fx));
+  }
+  if (gaps.empty()) return std::numeric_limits<double>::infinity();
+  return Median(std::move(gaps));
 }
 
 LidarDistances::LidarDistances(const fs::path& file, const StemWidthOptions& o) {
@@ -199,10 +263,13 @@ LidarDistances::LidarDistances(const fs::path& file, const StemWidthOptions& o) 
       ++j;
     }
     t_.push_back(rows[i][0]);
-    int used = 0;
-    const auto d = FitRowDistance(angle, range, o, &used);
-    lateral_.push_back(d ? *d : std::nan(""));
-    if (!d) ++empty_scans_;
+    std::vector<double> xs, ys;
+    double a = 0, b = 0;
+    const bool fitted = FitRowLine(angle, range, o, xs, ys, &a, &b);
+    lateral_.push_back(fitted ? a / std::sqrt(1 + b * b) : std::nan(""));
+    // Kept only where the support check reads them (a scan's band is ~100 positions).
+    band_x_.push_back(fitted && o.track_max_lidar_gap_m > 0 ? BandOf(xs, ys, a, b, o) : std::vector<double>{});
+    if (!fitted) ++empty_scans_;
     i = j;
   }
   if (empty_scans_ == static_cast<int>(t_.size()))
@@ -211,6 +278,12 @@ LidarDistances::LidarDistances(const fs::path& file, const StemWidthOptions& o) 
 }
 
 std::optional<double> LidarDistances::LateralAt(double t, double max_gap) const {
+  const auto i = ScanAt(t, max_gap);
+  if (!i) return std::nullopt;
+  return lateral_[*i];
+}
+
+std::optional<size_t> LidarDistances::ScanAt(double t, double max_gap) const {
   const auto it = std::lower_bound(t_.begin(), t_.end(), t);
   size_t best = t_.size();
   double gap = 1e300;
@@ -222,7 +295,7 @@ std::optional<double> LidarDistances::LateralAt(double t, double max_gap) const 
     }
   }
   if (best == t_.size() || gap > max_gap) return std::nullopt;
-  return lateral_[best];
+  return best;
 }
 
 // ---- foreground ----
@@ -304,6 +377,7 @@ void DetectInBand(const cv::Mat& band_mask, int y0, int rows, const StemWidthOpt
     d.box = box;
     d.eccentricity = eccentricity;
     d.tilt_deg = tilt * 180 / M_PI;
+    d.lean = mu02 > 0 ? mu11 / mu02 : 0;  // the regression of u on v over the component
     for (int i = 0; i < o.lines; ++i) {
       const int row = static_cast<int>((i + 0.5) * rows / o.lines) - y0;
       if (row < top || row >= top + height) {
@@ -365,6 +439,9 @@ std::vector<Detection> DetectStems(const cv::Mat& window_gray, const StemWidthOp
         const double am = cv::countNonZero(m.hull), ad = cv::countNonZero(d.hull);
         for (size_t i = 0; i < m.wp.size(); ++i)
           m.wp[i] = std::isnan(m.wp[i]) ? d.wp[i] : std::isnan(d.wp[i]) ? m.wp[i] : 0.5 * (m.wp[i] + d.wp[i]);
+        // Two pieces of one stem: the line through their centres is its lean over a longer reach.
+        if (std::abs(d.v - m.v) > 40) m.lean = (d.u - m.u) / (d.v - m.v);
+        else m.lean = (m.lean * am + d.lean * ad) / (am + ad);
         m.u = (m.u * am + d.u * ad) / (am + ad);
         m.v = (m.v * am + d.v * ad) / (am + ad);
         const cv::Rect box = m.box | d.box;
@@ -453,6 +530,8 @@ struct Track {
   std::vector<double> wp;                                // pixel widths, for the width gate
   std::vector<double> distance;                          // depth of the stem's axis per frame (LIDAR)
   std::vector<int> members;                              // ids of the tracks merged into this one
+  std::vector<LidarSupportFrame> support;                // per frame, with track.max_lidar_gap_m
+  std::vector<double> leans;                             // per frame, du/dv in the image
 };
 
 // Where a track's stem should be in frame n: the line through its last few centres (a single
@@ -514,8 +593,9 @@ int MergeTracks(std::vector<Track>* tracks, double merge_m) {
     const Track& b = (*tracks)[bj];
     for (auto [dst, src] : {std::pair{&a.flow_mm, &b.flow_mm}, {&a.lidar_mm, &b.lidar_mm}, {&a.x_m, &b.x_m},
                             {&a.frames, &b.frames}, {&a.us, &b.us}, {&a.metres_per_frame, &b.metres_per_frame},
-                            {&a.k, &b.k}, {&a.wp, &b.wp}, {&a.distance, &b.distance}})
+                            {&a.k, &b.k}, {&a.wp, &b.wp}, {&a.distance, &b.distance}, {&a.leans, &b.leans}})
       dst->insert(dst->end(), src->begin(), src->end());
+    a.support.insert(a.support.end(), b.support.begin(), b.support.end());
     a.members.insert(a.members.end(), b.members.begin(), b.members.end());
     tracks->erase(tracks->begin() + static_cast<long>(bj));
     ++merges;
@@ -609,8 +689,10 @@ void RunStemWidth(const StemWidthRequest& request) {
   if (!camera->params)
     throw InputError(scan.rig->file, "camera \"" + o.camera + "\" has no intrinsics ('params'); stem width needs the focal length");
   const double fx = (*camera->params)[0];
-  const double cx = camera->model == CameraModel::kSimplePinhole || camera->model == CameraModel::kSimpleRadial
-                        ? (*camera->params)[1] : (*camera->params)[2];
+  const bool simple = camera->model == CameraModel::kSimplePinhole || camera->model == CameraModel::kSimpleRadial;
+  const double cx = simple ? (*camera->params)[1] : (*camera->params)[2];
+  const double fy = simple ? fx : (*camera->params)[1];
+  const double cy = simple ? (*camera->params)[2] : (*camera->params)[3];
 
   StageRun run({.name = "stem_width",
                 .out_dir = request.work / "phenotype" / "stem_width",
@@ -643,7 +725,7 @@ void RunStemWidth(const StemWidthRequest& request) {
   const bool per_frame_flow = o.flow_per_frame || o.frame_flow_check || !o.flow_from_track;
   std::vector<Stem> stems;
   std::map<std::string, int> counts;
-  std::string tracks_csv = "track,group,fate\n";  // debug.tracks: every track's fate
+  std::string tracks_csv = "track,group,fate,lidar_gap_mm,lidar_gap_straight_mm,lean\n";  // debug.tracks: every track's fate
   std::string travel_csv = "frame,encoder_x_m,camera_x_m\n";
   int frames_total = 0, next_track = 1;
   double process_seconds = 0, decode_seconds = 0, process_cpu_seconds = 0;
@@ -665,7 +747,11 @@ void RunStemWidth(const StemWidthRequest& request) {
     auto close_track = [&](const Track& t) { closed.push_back(t); };
     auto fate = [&](const Track& t, const std::string& what) {
       if (!o.debug_tracks) return;
-      for (const int m : t.members) tracks_csv += std::to_string(m) + "," + std::to_string(t.id) + "," + what + "\n";
+      const double gap = o.track_max_lidar_gap_m > 0 ? TrackLidarGap(t.support, Median(t.leans), fx) : std::nan("");
+      const double straight = o.track_max_lidar_gap_m > 0 ? TrackLidarGap(t.support, 0, fx) : std::nan("");
+      for (const int m : t.members)
+        tracks_csv += std::to_string(m) + "," + std::to_string(t.id) + "," + what + "," + Num(1000 * gap, 2) + "," +
+                      Num(1000 * straight, 2) + "," + Num(t.leans.empty() ? std::nan("") : Median(t.leans), 4) + "\n";
     };
     auto make_stem = [&](const Track& t) {
       if (static_cast<int>(t.flow_mm.size()) < o.min_track_frames) {
@@ -692,6 +778,20 @@ void RunStemWidth(const StemWidthRequest& request) {
         std::vector<double> widths;
         for (size_t i = 0; i < t.k.size(); ++i) widths.push_back(1000 * t.k[i] * t.metres_per_frame[i] / slope * fx);
         s.flow_mm = TrimmedMean(widths, o.trim_fraction);
+      }
+      // A leaf at the row's depth (stem-like, or hanging in the row) moves like a stem, but the
+      // LIDAR sees no stem where it is (see track.max_lidar_gap_m).
+      const double lean = Median(t.leans);
+      if (o.track_max_lean > 0 && std::abs(lean) > o.track_max_lean) {
+        ++counts["rejected_lean"];
+        fate(t, "lean");
+        return;
+      }
+      if (o.track_max_lidar_gap_m > 0 &&
+          TrackLidarGap(t.support, o.lidar_gap_lean ? lean : 0.0, fx) > o.track_max_lidar_gap_m) {
+        ++counts["rejected_lidar_gap"];
+        fate(t, "lidar_gap");
+        return;
       }
       s.lidar_mm = TrimmedMean(t.lidar_mm, o.trim_fraction);
       if (!camera_x.empty()) {
@@ -848,7 +948,7 @@ void RunStemWidth(const StemWidthRequest& request) {
         if (why.empty()) {
           if (assigned[d] < 0) {
             const double v0 = o.flow_from_track ? expected_vx : vx;
-            active.push_back(Track{next_track, u, v0, n, {}, {}, {}, {}, {}, {}, {}, {}, {}, {next_track}});
+            active.push_back(Track{next_track, u, v0, n, {}, {}, {}, {}, {}, {}, {}, {}, {}, {next_track}, {}, {}});
             ++next_track;
             used.push_back(true);
             assigned[d] = static_cast<int>(active.size()) - 1;
@@ -865,6 +965,20 @@ void RunStemWidth(const StemWidthRequest& request) {
           tr.wp.push_back(det.wp_mean);
           tr.distance.push_back(distance * surface);  // the axis's depth: what the centre's motion and offset scale with
           tr.lidar_mm.push_back(w_lidar);
+          if (o.track_max_lidar_gap_m > 0) {
+            // Where the LIDAR should see this stem: its place along the row at the scan's time
+            // (the robot moved speed x (t - t_scan) meanwhile), and how far below the
+            // detection's centre the LIDAR's plane crosses the stem in the image.
+            LidarSupportFrame f;
+            if (const auto scan_i = lidar.ScanAt(t, o.lidar_max_gap_s)) {
+              f.depth_m = distance * surface;
+              f.x_m = (cx - u) * f.depth_m / fx + o.camera_ahead_of_lidar_m + *speed * (t - lidar.ScanTime(*scan_i));
+              f.dz_px = cy + o.camera_above_lidar_m * fy / f.depth_m - (det.v + o.window_y);
+              f.band_x = &lidar.BandX(*scan_i);
+            }
+            tr.support.push_back(f);
+          }
+          tr.leans.push_back(det.lean);
           // Along the row: the camera's travel plus the stem's offset from the optical axis. The
           // stem moves towards +u as the robot drives on, so it lies ahead by (cx - u) D / f.
           tr.x_m.push_back(x_camera + (cx - u) * distance / fx);

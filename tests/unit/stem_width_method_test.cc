@@ -206,5 +206,89 @@ TEST(StemWidthConfig, SubsectionIsItsOwnAndThePhenotypeSectionSkipsIt) {
   EXPECT_THROW(ApplyConfigText(a, "phenotype:\n  stem_width:\n    linse: 6\n", "t.yaml"), UsageError);
 }
 
+
+// ---- the LIDAR support and lean checks (track.max_lidar_gap_m, track.max_lean) ----
+
+// One 270 deg scan ray-cast against round stems (x along the row, lateral to the right).
+struct RoundStem { double x, lateral, radius; };
+void CastScan(const std::vector<RoundStem>& stems, std::vector<double>* angle, std::vector<double>* range) {
+  for (int b = 0; b <= 1080; ++b) {
+    const double a = (-135 + 0.25 * b) * M_PI / 180;
+    const double dx = std::cos(a), dy = -std::sin(a);  // lateral is -y
+    double best = 0;
+    for (const RoundStem& s : stems) {
+      const double along = s.x * dx + s.lateral * dy;
+      const double perp2 = s.x * s.x + s.lateral * s.lateral - along * along;
+      if (along <= 0 || perp2 > s.radius * s.radius) continue;
+      const double hit = along - std::sqrt(s.radius * s.radius - perp2);
+      if (best == 0 || hit < best) best = hit;
+    }
+    angle->push_back(a);
+    range->push_back(best);
+  }
+}
+
+constexpr double kSupportedGapM = 0.002;  // a stem's own returns lie within its radius of its centre
+
+TEST(StemWidthLidarSupport, TrackOnAStemIsKeptBetweenStemsOrAtTheNextRowDropped) {
+  StemWidthOptions o;
+  // The camera-side row at 0.38 m with stems every 6 cm (11 mm radius), and the next row behind.
+  std::vector<RoundStem> stems;
+  for (int i = -20; i <= 20; ++i) stems.push_back({0.06 * i, 0.38, 0.011});
+  for (int i = -20; i <= 20; ++i) stems.push_back({0.06 * i + 0.03, 1.14, 0.011});
+  std::vector<double> angle, range;
+  CastScan(stems, &angle, &range);
+  const std::vector<double> band = RowBandX(angle, range, o);
+  ASSERT_GT(band.size(), 50u);
+  for (const double x : band) EXPECT_LT(std::abs(x - 0.06 * std::round(x / 0.06)), 0.012) << "a next-row return in the band";
+  const double fx = 554.3, depth = 0.30;
+  auto track = [&](double x, double dz_px) {
+    std::vector<LidarSupportFrame> frames;
+    for (int f = 0; f < 10; ++f) frames.push_back({x + 0.0005 * (f % 3 - 1), dz_px, depth, &band});
+    return frames;
+  };
+  const double threshold = o.track_max_lidar_gap_m;  // the default
+  ASSERT_GT(threshold, 0);
+  // A stem of the row (at 0.12 m ahead, in the window): kept.
+  EXPECT_LT(TrackLidarGap(track(0.12, 370), 0, fx), kSupportedGapM);
+  // A stem-like leaf hanging halfway between two stems: 3 cm from either's centre, 1.9 cm from
+  // their surfaces. A stem of the next row (its depth misread as the row's) where no row stem is.
+  EXPECT_GT(TrackLidarGap(track(0.15, 370), 0, fx), threshold);
+  EXPECT_GT(TrackLidarGap(track(0.09, 370), 0, fx), threshold);
+  // A leaning stem: at the camera's height 2 cm ahead of where the LIDAR sees it (lean du/dv
+  // 0.1 over the 370 rows down to the LIDAR's plane at 0.3 m: 0.1 x 370 x 0.3 / 554.3 = 2 cm).
+  const double shift = 0.1 * 370 * depth / fx;
+  EXPECT_LT(TrackLidarGap(track(0.12 + shift, 370), 0.1, fx), kSupportedGapM);
+  EXPECT_GT(TrackLidarGap(track(0.12 + shift, 370), 0, fx), 0.5 * shift);
+  // No frame with a scan: no support.
+  EXPECT_TRUE(std::isinf(TrackLidarGap({{0.12, 370, depth, nullptr}}, 0, fx)));
+  EXPECT_NEAR(NearestGap({0.0, 0.1}, 0.07), 0.03, 1e-12);
+  EXPECT_TRUE(std::isinf(NearestGap({}, 0.07)));
+}
+
+TEST(StemWidthForeground, LeanOfTheStemIsItsSlopeInTheImage) {
+  constexpr double kLeanTolerance = 0.01;  // du/dv
+  for (const double lean : {0.0, 0.08, -0.2}) {
+    cv::Mat img(480, 192, CV_8U);
+    cv::RNG rng(3);
+    img.setTo(30);
+    for (int i = 0; i < 400; ++i)
+      cv::ellipse(img, cv::Point(rng.uniform(0, 192), rng.uniform(0, 480)), cv::Size(rng.uniform(3, 20), rng.uniform(2, 8)),
+                  rng.uniform(0.0, 180.0), 0, 360, cv::Scalar(rng.uniform(10, 70)), -1);
+    for (int r = 0; r < 480; ++r) {
+      const double left = 96 - 20 + lean * (r - 240);
+      for (int c = static_cast<int>(std::ceil(left)); c < left + 40; ++c) {
+        const double t = (c + 0.5 - left) / 40;
+        img.at<uchar>(r, c) = static_cast<uchar>(80 + 120 * std::sqrt(std::max(0.0, 1 - (2 * t - 1) * (2 * t - 1))));
+      }
+    }
+    StemWidthOptions o;
+    cv::Mat hull;
+    const auto found = DetectStems(img, o, &hull);
+    ASSERT_EQ(found.size(), 1u) << lean;
+    EXPECT_NEAR(found[0].lean, lean, kLeanTolerance);
+  }
+}
+
 }  // namespace
 }  // namespace phenopod

@@ -107,6 +107,25 @@ struct StemWidthOptions {
   // pieces beside a stem). A 2-frame stem has a LIDAR width but no flow width (the track's
   // Theil-Sen V_X needs 3 frames).
   int min_track_frames = 2;
+  // LIDAR support (not in the paper): a stem of the row is seen by the LIDAR too, at its own
+  // place along the row; a leaf hanging at the row's depth (a stem-like leaf, a row leaf) is
+  // not (the LIDAR plane, 0.2 m below the camera, sees stems only), so no row return lies
+  // where its track says it is. A track whose median distance, over its frames, from its
+  // position (carried down to the LIDAR's height along the stem's own lean in the image) to the
+  // nearest LIDAR return on the row line is more than this is dropped. 0 = off. On the tuning
+  // plots 201-206: 9 of the 10 false stems lay 10-99 mm from any row return, real stems'
+  // median 0.8 mm (98 % under 11 mm without the lean term).
+  double track_max_lidar_gap_m = 0.012;
+  // Stems stand nearly upright; leaves that look like stems hang at 2-15 deg from vertical. A
+  // track's lean (the median over its frames of its component's du/dv, far steadier than one
+  // frame's tilt, which components.max_tilt_deg gates) above this is a leaf. Tuning plots
+  // 201-206: real stems' |lean| at most 0.123 (98 % under 0.097), 7 of the 10 false stems
+  // 0.138-0.32. 0 = off.
+  double track_max_lean = 0.13;
+  double lidar_band_m = 0.03;           // row returns: within this of the fitted row line
+  double camera_above_lidar_m = 0.2;    // heights (the simulated rig: 0.45 and 0.25 m)
+  double camera_ahead_of_lidar_m = 0;   // along the row (the simulated rig: the same x)
+  bool lidar_gap_lean = true;           // carry the position down along the stem's lean in the image
   // Positions along the row from the encoder's travel scaled, frame by frame, by the tracked
   // stems' own motion (wheel slip moves encoder positions by centimetres).
   bool position_from_flow = true;

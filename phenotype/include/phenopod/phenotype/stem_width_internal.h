@@ -32,16 +32,40 @@ class EncoderSpeed {
 std::optional<double> FitRowDistance(const std::vector<double>& angle, const std::vector<double>& range,
                                      const StemWidthOptions& o, int* used = nullptr);
 
+// The returns of one scan on the fitted row line (within lidar.band_m of it): their positions
+// along the row (LIDAR x, forward), sorted. Empty when the scan has no fit.
+std::vector<double> RowBandX(const std::vector<double>& angle, const std::vector<double>& range,
+                             const StemWidthOptions& o);
+
+// Distance from x to the nearest of the sorted positions; +inf when there are none.
+double NearestGap(const std::vector<double>& sorted_x, double x);
+
+// One frame of a track, for the LIDAR support check: where the track says its stem is along the
+// row in the LIDAR's frame at the scan's time (x_m, at the detection's centre height), how many
+// image rows the LIDAR's plane lies below that centre (dz_px), the depth and the scan's returns.
+struct LidarSupportFrame {
+  double x_m = 0, dz_px = 0, depth_m = 0;
+  const std::vector<double>* band_x = nullptr;
+};
+// The track's median gap to the row returns, each frame's position carried down dz_px rows
+// along `lean` (du/dv of the stem in the image; 0 = straight down). +inf without frames.
+double TrackLidarGap(const std::vector<LidarSupportFrame>& frames, double lean, double fx);
+
 class LidarDistances {
  public:
   LidarDistances(const std::filesystem::path& file, const StemWidthOptions& o);
   // The lateral distance of the nearest usable scan within max_gap.
   std::optional<double> LateralAt(double t, double max_gap) const;
+  // The nearest usable scan within max_gap (index for ScanTime / BandX).
+  std::optional<size_t> ScanAt(double t, double max_gap) const;
+  double ScanTime(size_t i) const { return t_[i]; }
+  const std::vector<double>& BandX(size_t i) const { return band_x_[i]; }
   int scans() const { return static_cast<int>(t_.size()); }
   int empty_scans() const { return empty_scans_; }
 
  private:
   std::vector<double> t_, lateral_;
+  std::vector<std::vector<double>> band_x_;
   int empty_scans_ = 0;
 };
 
@@ -53,6 +77,7 @@ struct Detection {
   double wp_mean = 0;
   double u = 0, v = 0;      // centroid, window coordinates
   double eccentricity = 0, tilt_deg = 0;
+  double lean = 0;          // du/dv of the major axis (signed: + leans right going down)
 };
 
 // Foreground extraction (paper 3.1) on the grey window: Canny, dilate, erode, invert,
