@@ -779,8 +779,9 @@ void RunStemWidth(const StemWidthRequest& request) {
         for (size_t i = 0; i < t.k.size(); ++i) widths.push_back(1000 * t.k[i] * t.metres_per_frame[i] / slope * fx);
         s.flow_mm = TrimmedMean(widths, o.trim_fraction);
       }
-      // A leaf at the row's depth (stem-like, or hanging in the row) moves like a stem, but the
-      // LIDAR sees no stem where it is (see track.max_lidar_gap_m).
+      // A leaf at the row's depth (stem-like, or hanging in the row) moves like a stem, but it
+      // hangs further off vertical than a stem stands (track.max_lean), or the LIDAR sees no
+      // stem where it is (track.max_lidar_gap_m).
       const double lean = Median(t.leans);
       if (o.track_max_lean > 0 && std::abs(lean) > o.track_max_lean) {
         ++counts["rejected_lean"];
