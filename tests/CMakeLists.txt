@@ -98,6 +98,7 @@ phenopod_add_test(crop_tests
     unit/crop_features_test.cc
     unit/crop_pass_test.cc
     unit/crop_tracks_test.cc
+    unit/crop_simd_test.cc
   DEPENDS phenopod_segment phenopod_simulate)
 add_test(NAME crop_pass_end_to_end
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/crop_pass.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})

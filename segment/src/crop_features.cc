@@ -6,6 +6,7 @@
 #include <Eigen/Eigenvalues>
 #include <immintrin.h>
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <limits>
 #include <numeric>
@@ -145,6 +146,17 @@ Frame ReadFrame(const std::filesystem::path& pcd, const CropOptions& options) {
   PcdReadOptions read;
   read.require_organized = true;
   return FrameFromCloud(ReadPcd(pcd, read), pcd, options);
+}
+
+namespace {
+std::atomic<bool> baseline_simd{false};
+}  // namespace
+
+void SetCropSimd(CropSimd simd) { baseline_simd.store(simd == CropSimd::kBaseline, std::memory_order_relaxed); }
+
+bool CropUsesAvx2() {
+  static const bool has_avx2 = __builtin_cpu_supports("avx2");
+  return has_avx2 && !baseline_simd.load(std::memory_order_relaxed);
 }
 
 namespace {
@@ -292,7 +304,58 @@ struct LaneTable8 {
 };
 const LaneTable8 kLanes8;
 
-size_t SearchForwardSse2(const ForwardSearch& q) {
+// One group of a window row's candidates, G::kWidth at a time: the distance test and the kept
+// indices packed at `out` by a lane table; returns how many were kept. The SSE2 group (the x86-64
+// baseline) and the AVX2 one (chosen at run time) do the same float operations, so they keep the
+// same neighbours; SearchForward below is their one outer loop.
+struct Sse2Group {
+  static constexpr int kWidth = 4;
+  struct Point {
+    __m128 x, y, z, r2;
+  };
+  static Point Broadcast(float px, float py, float pz, float r2) {
+    return {_mm_set1_ps(px), _mm_set1_ps(py), _mm_set1_ps(pz), _mm_set1_ps(r2)};
+  }
+  static size_t Test(const Point& p, const float* X, const float* Y, const float* Z, size_t j, int lanes, int32_t* out) {
+    const __m128 dx = _mm_sub_ps(_mm_loadu_ps(X + j), p.x), dy = _mm_sub_ps(_mm_loadu_ps(Y + j), p.y),
+                 dz = _mm_sub_ps(_mm_loadu_ps(Z + j), p.z);
+    const __m128 d2 = _mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, dx), _mm_mul_ps(dy, dy)), _mm_mul_ps(dz, dz));
+    const int mask = _mm_movemask_ps(_mm_cmple_ps(d2, p.r2)) & ((1 << lanes) - 1);  // NaN (invalid) fails
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out),
+                     _mm_add_epi32(_mm_set1_epi32(static_cast<int32_t>(j)), _mm_load_si128(reinterpret_cast<const __m128i*>(kLanes[mask]))));
+    return kLaneCount[mask];
+  }
+};
+
+// Eight candidates at a time: a row of the usual 7-pixel window in one step. Measured (bench-tof,
+// thread CPU time, same run): the neighbour step broccoli 1.46 -> 1.23 ms per frame, green bean
+// 1.55 -> 1.32 ms. Not always_inline: GCC refuses an AVX2 always_inline callee inside the generic
+// template; SearchForwardAvx2 is `flatten`, which inlines it there (no call is left).
+struct Avx2Group {
+  static constexpr int kWidth = 8;
+  struct Point {
+    __m256 x, y, z, r2;
+  };
+  __attribute__((target("avx2"))) static Point Broadcast(float px, float py, float pz, float r2) {
+    return {_mm256_set1_ps(px), _mm256_set1_ps(py), _mm256_set1_ps(pz), _mm256_set1_ps(r2)};
+  }
+  __attribute__((target("avx2"))) static size_t Test(const Point& p, const float* X, const float* Y, const float* Z, size_t j, int lanes,
+                                                     int32_t* out) {
+    const __m256 dx = _mm256_sub_ps(_mm256_loadu_ps(X + j), p.x), dy = _mm256_sub_ps(_mm256_loadu_ps(Y + j), p.y),
+                 dz = _mm256_sub_ps(_mm256_loadu_ps(Z + j), p.z);
+    const __m256 d2 = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)), _mm256_mul_ps(dz, dz));
+    const int mask = _mm256_movemask_ps(_mm256_cmp_ps(d2, p.r2, _CMP_LE_OQ)) & ((1 << lanes) - 1);  // NaN (invalid) fails
+    const __m256i packed = _mm256_load_si256(reinterpret_cast<const __m256i*>(kLanes8.lanes[mask]));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out), _mm256_add_epi32(_mm256_set1_epi32(static_cast<int32_t>(j)), packed));
+    return static_cast<size_t>(__builtin_popcount(static_cast<unsigned>(mask)));
+  }
+};
+
+// Out of line, so that flattening the AVX2 search does not pull the vector's growth into it.
+__attribute__((noinline)) void GrowForward(std::vector<int32_t>* fwd, size_t needed) { fwd->resize(2 * needed); }
+
+template <class G>
+__attribute__((always_inline)) inline size_t SearchForward(const ForwardSearch& q) {
   const float* __restrict X = q.X;
   const float* __restrict Y = q.Y;
   const float* __restrict Z = q.Z;
@@ -307,7 +370,7 @@ size_t SearchForwardSse2(const ForwardSearch& q) {
       const size_t i = static_cast<size_t>(v) * w + u;
       q.fwd_start[i] = static_cast<int32_t>(k);
       if (!valid[i]) continue;
-      if (q.fwd->size() < k + max_candidates + 8) q.fwd->resize(2 * (k + max_candidates + 8));
+      if (q.fwd->size() < k + max_candidates + 8) GrowForward(q.fwd, k + max_candidates + 8);
       int32_t* __restrict out = q.fwd->data();
       const float px = X[i], py = Y[i], pz = Z[i];
       // ceil(bound / (z - r)), or one more (a larger window finds the same neighbours): the
@@ -315,27 +378,16 @@ size_t SearchForwardSse2(const ForwardSearch& q) {
       const float zr = pz - r;
       const int win = zr > 1e-3f ? std::min(max_window, static_cast<int>(bound_f / zr) + 1) : max_window;
       const size_t first = k;
-      const __m128 vx = _mm_set1_ps(px), vy = _mm_set1_ps(py), vz = _mm_set1_ps(pz), vr2 = _mm_set1_ps(r2);
+      const typename G::Point p = G::Broadcast(px, py, pz, r2);
       for (int dv = 0; dv <= win && v + dv < h; ++dv) {
         const int u0 = dv == 0 ? u + 1 : std::max(0, u - win), u1 = std::min(w - 1, u + win);
         const size_t row = static_cast<size_t>(v + dv) * w;
         int uu = u0;
-        // Four candidates at a time (SSE2, the x86-64 baseline): the same float arithmetic as
-        // the scalar loop below, the kept ones packed by a lane table. Measured faster than
-        // the scalar loop, which the compiler does not vectorise (the packing).
-        // The last group of a row may reach past its end into the next row: those lanes are
-        // masked off.
-        for (; uu <= u1 && row + uu + 4 <= n; uu += 4) {
-          const size_t j = row + uu;
-          const __m128 dx = _mm_sub_ps(_mm_loadu_ps(X + j), vx), dy = _mm_sub_ps(_mm_loadu_ps(Y + j), vy),
-                       dz = _mm_sub_ps(_mm_loadu_ps(Z + j), vz);
-          const __m128 d2 = _mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, dx), _mm_mul_ps(dy, dy)), _mm_mul_ps(dz, dz));
-          const int lanes = std::min(4, u1 - uu + 1);
-          const int mask = _mm_movemask_ps(_mm_cmple_ps(d2, vr2)) & ((1 << lanes) - 1);  // NaN (invalid) fails
-          _mm_storeu_si128(reinterpret_cast<__m128i*>(out + k),
-                           _mm_add_epi32(_mm_set1_epi32(static_cast<int32_t>(j)), _mm_load_si128(reinterpret_cast<const __m128i*>(kLanes[mask]))));
-          k += kLaneCount[mask];
-        }
+        // Measured faster than the scalar loop below, which the compiler does not vectorise (the
+        // packing). The last group of a row may reach past its end into the next row: those
+        // lanes are masked off.
+        for (; uu <= u1 && row + uu + G::kWidth <= n; uu += G::kWidth)
+          k += G::Test(p, X, Y, Z, row + uu, std::min(G::kWidth, u1 - uu + 1), out + k);
         for (; uu <= u1; ++uu) {
           const size_t j = row + uu;
           const float dx = X[j] - px, dy = Y[j] - py, dz = Z[j] - pz;
@@ -350,62 +402,9 @@ size_t SearchForwardSse2(const ForwardSearch& q) {
   return k;
 }
 
-// The same search eight candidates at a time (AVX2, chosen at run time; the same float
-// operations, so the same neighbours). Measured (bench-tof, thread CPU time, same run): the
-// neighbour step broccoli 1.46 -> 1.23 ms per frame, green bean 1.55 -> 1.32 ms.
-__attribute__((target("avx2"))) size_t SearchForwardAvx2(const ForwardSearch& q) {
-  const float* __restrict X = q.X;
-  const float* __restrict Y = q.Y;
-  const float* __restrict Z = q.Z;
-  const uint8_t* __restrict valid = q.valid;
-  const int w = q.w, h = q.h, max_window = q.max_window;
-  const size_t n = q.n;
-  const float r = q.r, r2 = q.r2, bound_f = q.bound_f;
-  const size_t max_candidates = static_cast<size_t>(max_window) * (2 * max_window + 2);
-  size_t k = 0;
-  for (int v = 0; v < h; ++v) {
-    for (int u = 0; u < w; ++u) {
-      const size_t i = static_cast<size_t>(v) * w + u;
-      q.fwd_start[i] = static_cast<int32_t>(k);
-      if (!valid[i]) continue;
-      if (q.fwd->size() < k + max_candidates + 8) q.fwd->resize(2 * (k + max_candidates + 8));
-      int32_t* __restrict out = q.fwd->data();
-      const float px = X[i], py = Y[i], pz = Z[i];
-      // ceil(bound / (z - r)), or one more (a larger window finds the same neighbours): the
-      // truncation instead of std::ceil, a library call per point without SSE4.1.
-      const float zr = pz - r;
-      const int win = zr > 1e-3f ? std::min(max_window, static_cast<int>(bound_f / zr) + 1) : max_window;
-      const size_t first = k;
-      const __m256 vx = _mm256_set1_ps(px), vy = _mm256_set1_ps(py), vz = _mm256_set1_ps(pz), vr2 = _mm256_set1_ps(r2);
-      for (int dv = 0; dv <= win && v + dv < h; ++dv) {
-        const int u0 = dv == 0 ? u + 1 : std::max(0, u - win), u1 = std::min(w - 1, u + win);
-        const size_t row = static_cast<size_t>(v + dv) * w;
-        int uu = u0;
-        // Eight candidates at a time: a row of the usual 7-pixel window in one step.
-        for (; uu <= u1 && row + uu + 8 <= n; uu += 8) {
-          const size_t j = row + uu;
-          const __m256 dx = _mm256_sub_ps(_mm256_loadu_ps(X + j), vx), dy = _mm256_sub_ps(_mm256_loadu_ps(Y + j), vy),
-                       dz = _mm256_sub_ps(_mm256_loadu_ps(Z + j), vz);
-          const __m256 d2 = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)), _mm256_mul_ps(dz, dz));
-          const int lanes = std::min(8, u1 - uu + 1);
-          const int mask = _mm256_movemask_ps(_mm256_cmp_ps(d2, vr2, _CMP_LE_OQ)) & ((1 << lanes) - 1);  // NaN (invalid) fails
-          const __m256i packed = _mm256_load_si256(reinterpret_cast<const __m256i*>(kLanes8.lanes[mask]));
-          _mm256_storeu_si256(reinterpret_cast<__m256i*>(out + k), _mm256_add_epi32(_mm256_set1_epi32(static_cast<int32_t>(j)), packed));
-          k += static_cast<size_t>(__builtin_popcount(static_cast<unsigned>(mask)));
-        }
-        for (; uu <= u1; ++uu) {
-          const size_t j = row + uu;
-          const float dx = X[j] - px, dy = Y[j] - py, dz = Z[j] - pz;
-          out[k] = static_cast<int32_t>(j);
-          k += dx * dx + dy * dy + dz * dz <= r2;  // NaN (invalid) fails too
-        }
-      }
-      q.count[i + 1] += static_cast<int32_t>(k - first);
-      for (size_t e = first; e < k; ++e) ++q.count[static_cast<size_t>(out[e]) + 1];
-    }
-  }
-  return k;
-}
+size_t SearchForwardSse2(const ForwardSearch& q) { return SearchForward<Sse2Group>(q); }
+__attribute__((target("avx2"), flatten)) size_t SearchForwardAvx2(const ForwardSearch& q) { return SearchForward<Avx2Group>(q); }
+
 }  // namespace
 
 void ComputeNeighbours(const Frame& fr, const CropOptions& o, Features* f, bool with_curvature) {
@@ -433,7 +432,7 @@ void ComputeNeighbours(const Frame& fr, const CropOptions& o, Features* f, bool 
   std::vector<int32_t>& count = f->start;  // counts at [i + 1] first, then the CSR offsets
   count.assign(n + 1, 0);
   ForwardSearch q{X, Y, Z, valid, w, h, n, r, r2, bound_f, o.max_window_px, &fwd, fwd_start.data(), count.data()};
-  const size_t k = __builtin_cpu_supports("avx2") ? SearchForwardAvx2(q) : SearchForwardSse2(q);
+  const size_t k = CropUsesAvx2() ? SearchForwardAvx2(q) : SearchForwardSse2(q);
   fwd_start[n] = static_cast<int32_t>(k);
   for (size_t i = 0; i < n; ++i) count[i + 1] += count[i];
   const std::vector<int32_t>& start = f->start;

@@ -275,7 +275,7 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
   // and those that do (a link).
   std::vector<int> seen(static_cast<size_t>(nodes), 0), confirmed(static_cast<size_t>(nodes), 0);
   const size_t span = static_cast<size_t>(o.track_frames);
-  const bool avx2 = __builtin_cpu_supports("avx2");
+  const bool avx2 = CropUsesAvx2();
   for (size_t f = 0; f < nf; ++f) {
     for (size_t g = f > span ? f - span : 0; g < nf && g <= f + span; ++g) {
       if (g == f) continue;

@@ -167,6 +167,14 @@ void RemoveSparseRegions(const CropOptions& options, const Features& features, F
 void ComputeGradients(const Frame& frame, Features* features);
 void ComputeApi(const Frame& frame, Features* features);
 
+// The SIMD kernels of the window search and of the across-frame projections: AVX2 where the CPU
+// has it (kAuto), or the SSE2/scalar fallbacks (kBaseline) that a CPU without AVX2 runs. Both
+// give the same labels (the same float operations); kBaseline lets a test on an AVX2 machine
+// check that. Process-wide.
+enum class CropSimd { kAuto, kBaseline };
+void SetCropSimd(CropSimd simd);
+bool CropUsesAvx2();  // the choice in force
+
 // Per-step times of one frame, milliseconds.
 struct StepTimes {
   // curvature: heights above ground, the crop candidates and delta where a rule needs it (ours;
