@@ -233,34 +233,52 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
   const size_t nf = pass.size();
   std::vector<FrameComponents> fc(nf);
   std::vector<int> base(nf + 1, 0);  // global node id = base[frame] + comp
+  // The per-pixel loops below read and write through local restrict pointers, without branches
+  // on the labels: through the vectors, every uint8_t store made the compiler reload the frame's
+  // size and data pointers (a char may alias them), and the label tests mispredicted (perf).
+  std::vector<uint8_t> crop_px;
+  std::vector<int32_t> offset, order;
   for (size_t f = 0; f < nf; ++f) {
     const Frame& fr = *pass[f].frame;
-    std::vector<uint8_t> crop_px(fr.size());
-    for (size_t i = 0; i < crop_px.size(); ++i) crop_px[i] = pass[f].result->labels[i] == 6;
+    const size_t n = fr.size();
+    crop_px.resize(n);
+    {
+      const uint8_t* __restrict labels = pass[f].result->labels.data();
+      uint8_t* __restrict cp = crop_px.data();
+      for (size_t i = 0; i < n; ++i) cp[i] = labels[i] == 6;
+    }
     cv::Mat lab;
     const int count = cv::connectedComponents(cv::Mat(fr.height, fr.width, CV_8U, crop_px.data()), lab, 8, CV_32S);
-    std::vector<std::vector<int32_t>> px(static_cast<size_t>(count));
-    const int32_t* l = lab.ptr<int32_t>(0);
-    for (size_t i = 0; i < crop_px.size(); ++i)
-      if (l[i] > 0) px[static_cast<size_t>(l[i])].push_back(static_cast<int32_t>(i));
+    int32_t* __restrict l = lab.ptr<int32_t>(0);
+    // Each component's pixels in pixel order, by a counting sort (was a push_back per pixel).
+    offset.assign(static_cast<size_t>(count) + 1, 0);
+    for (size_t i = 0; i < n; ++i) ++offset[static_cast<size_t>(l[i]) + 1];
+    for (size_t c = 1; c <= static_cast<size_t>(count); ++c) offset[c] += offset[c - 1];
+    order.resize(n);
+    {
+      std::vector<int32_t> fill(offset.begin(), offset.end() - 1);
+      for (size_t i = 0; i < n; ++i) order[static_cast<size_t>(fill[static_cast<size_t>(l[i])]++)] = static_cast<int32_t>(i);
+    }
     std::vector<int32_t> renumber(static_cast<size_t>(count), 0);
     const Eigen::Vector3f up = pass[f].pose.topLeftCorner<3, 3>().row(2).transpose().cast<float>();
     for (int c = 1; c < count; ++c) {
-      if (static_cast<double>(px[static_cast<size_t>(c)].size()) < o.min_detection_px) continue;
+      const size_t a = static_cast<size_t>(offset[static_cast<size_t>(c)]), b = static_cast<size_t>(offset[static_cast<size_t>(c) + 1]);
+      if (static_cast<double>(b - a) < o.min_detection_px) continue;
       Component comp;
-      comp.pixels = std::move(px[static_cast<size_t>(c)]);
+      comp.pixels.assign(order.begin() + static_cast<long>(a), order.begin() + static_cast<long>(b));
       for (int32_t i : comp.pixels) comp.area_m2 += TopViewArea(fr, static_cast<size_t>(i), up, k.fx);
-      comp.x.reserve(comp.pixels.size()), comp.y.reserve(comp.pixels.size()), comp.z.reserve(comp.pixels.size());
-      for (int32_t i : comp.pixels) {
-        comp.x.push_back(fr.x[static_cast<size_t>(i)]);
-        comp.y.push_back(fr.y[static_cast<size_t>(i)]);
-        comp.z.push_back(fr.z[static_cast<size_t>(i)]);
+      comp.x.resize(comp.pixels.size()), comp.y.resize(comp.pixels.size()), comp.z.resize(comp.pixels.size());
+      for (size_t e = 0; e < comp.pixels.size(); ++e) {
+        const size_t i = static_cast<size_t>(comp.pixels[e]);
+        comp.x[e] = fr.x[i];
+        comp.y[e] = fr.y[i];
+        comp.z[e] = fr.z[i];
       }
       fc[f].comps.push_back(std::move(comp));
       renumber[static_cast<size_t>(c)] = static_cast<int32_t>(fc[f].comps.size());
     }
-    int32_t* lw = lab.ptr<int32_t>(0);
-    for (size_t i = 0; i < crop_px.size(); ++i) lw[i] = renumber[static_cast<size_t>(lw[i])];
+    const int32_t* __restrict rn = renumber.data();
+    for (size_t i = 0; i < n; ++i) l[i] = rn[l[i]];
     fc[f].labels = lab;
     base[f + 1] = base[f] + static_cast<int>(fc[f].comps.size());
   }
@@ -351,37 +369,50 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
   // passes the seed rules in only some of the ~8 frames that show it is recovered in the rest,
   // and a pixel that only one view calls crop is dropped.
   if (vote <= 0) return summary;
-  // Padded by 3 bytes: the AVX2 kernel reads labels 4 bytes at a time.
+  // Padded by 3 bytes: the AVX2 kernel reads labels 4 bytes at a time. Invalid pixels read as
+  // unlabelled (0), so one test covers both (no per-pass copy of the depths: fresh
+  // multi-megabyte arrays cost page faults).
   std::vector<std::vector<uint8_t>> snapshot(nf);
   for (size_t f = 0; f < nf; ++f) {
-    snapshot[f] = pass[f].result->labels;
-    snapshot[f].resize(snapshot[f].size() + 3, 0);
+    const size_t n = pass[f].frame->size();
+    snapshot[f].resize(n + 3, 0);
+    const uint8_t* __restrict labels = pass[f].result->labels.data();
+    const uint8_t* __restrict valid = pass[f].frame->valid.data();
+    uint8_t* __restrict snap = snapshot[f].data();
+    for (size_t i = 0; i < n; ++i) snap[i] = valid[i] ? labels[i] : 0;
   }
-  // Invalid pixels read as unlabelled (0), so one test covers both (no per-pass copy of the
-  // depths: fresh multi-megabyte arrays cost page faults).
-  for (size_t f = 0; f < nf; ++f)
-    for (size_t i = 0; i < pass[f].frame->size(); ++i)
-      if (!pass[f].frame->valid[i]) snapshot[f][i] = 0;
   std::vector<uint8_t> views, crop_views;
   std::vector<int32_t> voters;           // the pixels that take part, in pixel order
   std::vector<float> vx, vy, vz;         // ... their camera-frame points
   std::vector<uint8_t> voter_views, voter_crop_views;
+  const double min_crop_height = o.min_crop_height_m;
   for (size_t f = 0; f < nf; ++f) {
     const Frame& fr = *pass[f].frame;
     FrameResult& res = *pass[f].result;
     const size_t n = fr.size();
-    views.assign(n, 0);
-    crop_views.assign(n, 0);
-    voters.clear();
-    vx.clear(), vy.clear(), vz.clear();
-    for (size_t i = 0; i < n; ++i)
-      if (fr.valid[i] && snapshot[f][i] != 0) {
-        views[i] = 1, crop_views[i] = snapshot[f][i] == 6;
-        if (res.height_m[i] >= o.min_crop_height_m) {
-          voters.push_back(static_cast<int32_t>(i));
-          vx.push_back(fr.x[i]), vy.push_back(fr.y[i]), vz.push_back(fr.z[i]);
-        }
+    views.resize(n);
+    crop_views.resize(n);
+    voters.resize(n);
+    vx.resize(n), vy.resize(n), vz.resize(n);
+    size_t count = 0;
+    {
+      const uint8_t* __restrict snap = snapshot[f].data();
+      const float* __restrict height = res.height_m.data();
+      const float *__restrict x = fr.x.data(), *__restrict y = fr.y.data(), *__restrict z = fr.z.data();
+      uint8_t *__restrict vw = views.data(), *__restrict crop_vw = crop_views.data();
+      int32_t* __restrict vt = voters.data();
+      float *__restrict px = vx.data(), *__restrict py = vy.data(), *__restrict pz = vz.data();
+      for (size_t i = 0; i < n; ++i) {
+        const uint8_t label = snap[i];  // 0 where invalid
+        vw[i] = label != 0;
+        crop_vw[i] = label == 6;
+        vt[count] = static_cast<int32_t>(i);
+        px[count] = x[i], py[count] = y[i], pz[count] = z[i];
+        count += (label != 0) & (static_cast<double>(height[i]) >= min_crop_height);
       }
+    }
+    voters.resize(count);
+    vx.resize(count), vy.resize(count), vz.resize(count);
     voter_views.assign(voters.size(), 0);
     voter_crop_views.assign(voters.size(), 0);
     for (size_t g = f > span ? f - span : 0; g < nf && g <= f + span; ++g) {
@@ -400,13 +431,23 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
       views[static_cast<size_t>(voters[e])] += voter_views[e];
       crop_views[static_cast<size_t>(voters[e])] += voter_crop_views[e];
     }
-    for (size_t i = 0; i < n; ++i) {
-      if (!views[i]) continue;
-      const bool is_crop = res.height_m[i] >= o.min_crop_height_m && crop_views[i] >= vote * views[i];
-      const uint8_t label = is_crop ? 6 : (res.height_m[i] > o.weed_min_height_m ? 5 : 3);
-      summary.voted_crop += label == 6 && res.labels[i] != 6;
-      summary.voted_background += label != 6 && res.labels[i] == 6;
-      res.labels[i] = label;
+    {
+      const uint8_t *__restrict vw = views.data(), *__restrict crop_vw = crop_views.data();
+      const float* __restrict height = res.height_m.data();
+      uint8_t* __restrict labels = res.labels.data();
+      const double weed_min_height = o.weed_min_height_m;
+      long became_crop = 0, became_background = 0;
+      for (size_t i = 0; i < n; ++i) {
+        const double hi = static_cast<double>(height[i]);
+        const bool is_crop = (hi >= min_crop_height) & (crop_vw[i] >= vote * vw[i]);
+        const uint8_t label = is_crop ? 6 : (hi > weed_min_height ? 5 : 3);
+        const bool seen = vw[i] != 0;
+        became_crop += seen & (label == 6) & (labels[i] != 6);
+        became_background += seen & (label != 6) & (labels[i] == 6);
+        labels[i] = seen ? label : labels[i];
+      }
+      summary.voted_crop += became_crop;
+      summary.voted_background += became_background;
     }
   }
   spdlog::debug("vote: {} pixels became crop, {} background", summary.voted_crop, summary.voted_background);
