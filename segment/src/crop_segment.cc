@@ -97,24 +97,65 @@ void FilterRegionsMedian(const Frame& fr, const Features& f, double max_gi, doub
 }
 
 // Adds to `m` every 3-D neighbour that `allowed` accepts, repeatedly: until nothing changes
-// (rounds < 0) or for `rounds` rounds.
+// (rounds < 0) or for `rounds` rounds. The first round starts from every point of m, or, with
+// `from`, from the points of *from that are in m: *from must then hold every point of m with a
+// neighbour outside m (a point whose neighbours are all in m adds nothing, so the result is the
+// same). With `border`, it receives such a superset for the grown m: the points that met a
+// neighbour `allowed` refused, and the last front when the rounds ran out (`from` may be it). The crop steps chain
+// their growing steps through it, so a later step does not walk the interior again.
+// Raw restrict pointers and a preallocated front: through the vectors, every mask store (a char
+// may alias anything) made the compiler reload the graph's and the fronts' pointers (perf).
 template <class Allowed>
-void Grow3d(const Features& f, int rounds, Mask* m, Allowed allowed) {
-  thread_local std::vector<int32_t> front, next;
-  front.clear();
-  for (size_t i = 0; i < m->size(); ++i)
-    if ((*m)[i]) front.push_back(static_cast<int32_t>(i));
-  for (int round = 0; (rounds < 0 || round < rounds) && !front.empty(); ++round) {
-    next.clear();
-    for (int32_t p : front)
-      for (int32_t k = f.start[static_cast<size_t>(p)]; k < f.start[static_cast<size_t>(p) + 1]; ++k) {
-        const int32_t q = f.adj[static_cast<size_t>(k)];
-        if ((*m)[static_cast<size_t>(q)] || !allowed(p, q)) continue;
-        (*m)[static_cast<size_t>(q)] = 1;
-        next.push_back(q);
-      }
-    front.swap(next);
+void Grow3d(const Features& f, int rounds, Mask* m, Allowed allowed, const std::vector<int32_t>* from, std::vector<int32_t>* border) {
+  thread_local std::vector<int32_t> front_buf, next_buf, border_buf;
+  const size_t n = m->size();
+  // Every point enters a front at most once (it is added to m when it does), so n each suffices.
+  front_buf.resize(n);
+  next_buf.resize(n);
+  border_buf.resize(n);
+  uint8_t* __restrict mask = m->data();
+  const int32_t* __restrict start = f.start.data();
+  const int32_t* __restrict adj = f.adj.data();
+  int32_t* __restrict front = front_buf.data();
+  int32_t* __restrict next = next_buf.data();
+  int32_t* __restrict out = border_buf.data();
+  size_t front_size = 0, out_size = 0;
+  if (from) {
+    for (int32_t p : *from) {
+      front[front_size] = p;
+      front_size += mask[static_cast<size_t>(p)] != 0;
+    }
+  } else {
+    for (size_t i = 0; i < n; ++i) {
+      front[front_size] = static_cast<int32_t>(i);
+      front_size += mask[i] != 0;
+    }
   }
+  for (int round = 0; (rounds < 0 || round < rounds) && front_size > 0; ++round) {
+    size_t next_size = 0;
+    for (size_t e = 0; e < front_size; ++e) {
+      const int32_t p = front[e];
+      bool refused = false;
+      for (int32_t k = start[static_cast<size_t>(p)]; k < start[static_cast<size_t>(p) + 1]; ++k) {
+        const int32_t q = adj[static_cast<size_t>(k)];
+        if (mask[static_cast<size_t>(q)]) continue;
+        if (!allowed(p, q)) {
+          refused = true;
+          continue;
+        }
+        mask[static_cast<size_t>(q)] = 1;
+        next[next_size++] = q;
+      }
+      out[out_size] = p;
+      out_size += refused;
+    }
+    std::swap(front, next);
+    front_size = next_size;
+  }
+  if (!border) return;
+  // The front left when the rounds ran out: added, not yet grown from.
+  for (size_t e = 0; e < front_size; ++e) out[out_size++] = front[e];
+  border->assign(out, out + out_size);
 }
 
 // Removes 3-D regions (10 mm connectivity) of `m` with fewer than `min_points` points.
@@ -133,16 +174,26 @@ Mask SegmentGreenBean(const Frame& fr, const Features& f, const GreenBeanOptions
   FilterRegions2d(fr, f, o.min_region_px, o.max_region_mean_gi, &s1);
   FilterRegions2d(fr, f, o.min_region_px, o.max_region_mean_gi, &s2);
   // Step 3: grow S11 in 3-D into S21 until no point is added, then drop small 3-D regions: S12.
-  Grow3d(f, -1, &s1, [&](int32_t, int32_t q) { return s2[static_cast<size_t>(q)] != 0; });
+  // The growing steps hand on the border of the mask (Grow3d); the region filter between them
+  // removes whole 3-D regions, so a kept point's neighbours stay in the mask, and the removed
+  // points are skipped by the next step (they are not in the mask).
+  thread_local std::vector<int32_t> border;
+  const uint8_t* __restrict valid = fr.valid.data();
+  const uint8_t* __restrict in_s2 = s2.data();
+  Grow3d(f, -1, &s1, [in_s2](int32_t, int32_t q) { return in_s2[static_cast<size_t>(q)] != 0; }, nullptr, &border);
   FilterRegions3d(f, o.min_leaf_points, &s1);
   // Step 4: add every 3-D neighbour (a removed point within 10 mm), five times: S13.
-  Grow3d(f, o.expand_iterations, &s1, [&](int32_t, int32_t q) { return fr.valid[static_cast<size_t>(q)] != 0; });
+  Grow3d(f, o.expand_iterations, &s1, [valid](int32_t, int32_t q) { return valid[static_cast<size_t>(q)] != 0; }, &border, &border);
   // Step 5: boundary recovery under Eqs. 4-6, five times.
   const float dz = static_cast<float>(o.boundary_max_dz_mm / 1000.0);
-  Grow3d(f, o.boundary_iterations, &s1, [&](int32_t p, int32_t q) {
+  const float* __restrict z = fr.z.data();
+  const float* __restrict gz = f.gz.data();
+  const float* __restrict gi = f.gi.data();
+  const double max_gz = o.boundary_max_gz, max_gi = o.boundary_max_gi;
+  Grow3d(f, o.boundary_iterations, &s1, [=](int32_t p, int32_t q) {
     const size_t pi = static_cast<size_t>(p), qi = static_cast<size_t>(q);
-    return fr.valid[qi] && std::abs(fr.z[qi] - fr.z[pi]) <= dz && f.gz[qi] <= o.boundary_max_gz && f.gi[qi] <= o.boundary_max_gi;
-  });
+    return valid[qi] && std::abs(z[qi] - z[pi]) <= dz && gz[qi] <= max_gz && gi[qi] <= max_gi;
+  }, &border, nullptr);
   // Ours, after the paper's step 5: its step-2 smoothness rule applied to the recovered leaves.
   // A final 2-D region whose median G_I or G_z is above these is rough background (a weed grown
   // from a few seeds), not a smooth bean leaf. The median, not the paper's mean: recovered
@@ -163,11 +214,15 @@ Mask SegmentBroccoli(const Frame& fr, const Features& f, const std::vector<float
   }
   FilterRegions2d(fr, f, o.min_region_px, 1e9, &s1);
   // Step 3: grow in 3-D into S2 until nothing is added; 3-D regions under 30 points removed: S13.
-  Grow3d(f, -1, &s1, [&](int32_t, int32_t q) { return s2[static_cast<size_t>(q)] != 0; });
+  // The border of the mask handed from step 3 to step 4, as in SegmentGreenBean.
+  thread_local std::vector<int32_t> border;
+  const uint8_t* __restrict valid = fr.valid.data();
+  const uint8_t* __restrict in_s2 = s2.data();
+  Grow3d(f, -1, &s1, [in_s2](int32_t, int32_t q) { return in_s2[static_cast<size_t>(q)] != 0; }, nullptr, &border);
   FilterRegions3d(f, o.min_region_points, &s1);
   if (spdlog::should_log(spdlog::level::debug)) spdlog::debug("broccoli S13 {}", Count(s1));
   // Step 4: any valid point within 10 mm of the foreground, twice: S14.
-  Grow3d(f, o.expand_iterations, &s1, [&](int32_t, int32_t q) { return fr.valid[static_cast<size_t>(q)] != 0; });
+  Grow3d(f, o.expand_iterations, &s1, [valid](int32_t, int32_t q) { return valid[static_cast<size_t>(q)] != 0; }, &border, &border);
   const Mask s14 = s1;
   // Step 5: 3x3 dilation restricted to API > dilation_min_api, five times: S15.
   Mask s15 = s1;
