@@ -496,9 +496,11 @@ void RemoveSparseRegions(const CropOptions& o, const Features& f, Frame* fr) {
   // A point with at least min_points - 1 neighbours is in a large enough region by itself, so
   // only the regions of points with fewer need a search.
   const int min_points = o.min_region_points;
+  uint8_t* valid = fr->valid.data();
+  const uint16_t* nc = f.nc.data();
   RemoveSmallRegions(
-      f, fr->size(), min_points, [&](size_t i) { return fr->valid[i] != 0; },
-      [&](size_t i) { return f.nc[i] + 1 >= min_points; }, [&](size_t i) { fr->valid[i] = 0; });
+      f, fr->size(), min_points, [valid](size_t i) { return valid[i] != 0; },
+      [nc, min_points](size_t i) { return nc[i] + 1 >= min_points; }, [valid](size_t i) { valid[i] = 0; });
 }
 
 void ComputeGradients(const Frame& fr, Features* f) {

@@ -16,15 +16,27 @@ namespace phenopod::crop {
 // stops as soon as its region is proven large enough: min_points found, or a point reached that
 // is already known to be in a large region, or one with known_large() (e.g. enough neighbours of
 // its own), so a large region is never walked whole.
+// Raw restrict pointers and preallocated stacks (every point is pushed at most once): through
+// the vectors, each state store (a char may alias anything) made the compiler reload the graph's
+// and the stacks' pointers (perf). Callers pass lambdas over raw pointers for the same reason.
 template <class In, class KnownLarge, class Remove>
 void RemoveSmallRegions(const Features& f, size_t n, int min_points, In in, KnownLarge known_large, Remove remove) {
   if (min_points <= 1) return;  // every region has a point
-  thread_local std::vector<uint8_t> state;  // 0 unknown, 1 in a large region, 2 searched and too small
-  thread_local std::vector<int32_t> stack, members, seeds;
-  state.assign(n, 0);
+  thread_local std::vector<uint8_t> state_buf;  // 0 unknown, 1 in a large region, 2 searched and too small
+  thread_local std::vector<int32_t> stack_buf, members_buf, seeds_buf;
+  state_buf.assign(n, 0);
+  stack_buf.resize(n);
+  members_buf.resize(n);
+  seeds_buf.resize(n + 1);
+  uint8_t* __restrict state = state_buf.data();
+  int32_t* __restrict stack = stack_buf.data();
+  int32_t* __restrict members = members_buf.data();
+  int32_t* __restrict seeds = seeds_buf.data();
+  const int32_t* __restrict start = f.start.data();
+  const int32_t* __restrict adj = f.adj.data();
+  const size_t enough = static_cast<size_t>(min_points);
   // The seeds first, in order and without branches (the tests on every pixel mispredicted).
   // Measured (bench-tof, same run): the further noise filter 0.44 -> 0.32 ms per frame.
-  seeds.resize(n + 1);
   size_t count = 0;
   for (size_t s = 0; s < n; ++s) {
     seeds[count] = static_cast<int32_t>(s);
@@ -33,29 +45,30 @@ void RemoveSmallRegions(const Features& f, size_t n, int min_points, In in, Know
   for (size_t e = 0; e < count; ++e) {
     const size_t s = static_cast<size_t>(seeds[e]);
     if (!in(s) || state[s]) continue;  // removed or reached since
-    members.assign(1, static_cast<int32_t>(s));
-    stack.assign(1, static_cast<int32_t>(s));
+    size_t member_count = 0, stack_size = 0;
+    members[member_count++] = static_cast<int32_t>(s);
+    stack[stack_size++] = static_cast<int32_t>(s);
     state[s] = 2;
     bool large = false;
-    while (!stack.empty() && !large) {
-      const size_t p = static_cast<size_t>(stack.back());
-      stack.pop_back();
-      for (int32_t k = f.start[p]; k < f.start[p + 1]; ++k) {
-        const size_t q = static_cast<size_t>(f.adj[static_cast<size_t>(k)]);
+    while (stack_size > 0 && !large) {
+      const size_t p = static_cast<size_t>(stack[--stack_size]);
+      for (int32_t k = start[p]; k < start[p + 1]; ++k) {
+        const size_t q = static_cast<size_t>(adj[static_cast<size_t>(k)]);
         if (!in(q) || state[q] == 2) continue;
         if (state[q] == 1 || known_large(q)) {
           large = true;
           break;
         }
         state[q] = 2;
-        members.push_back(static_cast<int32_t>(q));
-        stack.push_back(static_cast<int32_t>(q));
+        members[member_count++] = static_cast<int32_t>(q);
+        stack[stack_size++] = static_cast<int32_t>(q);
       }
-      if (static_cast<int>(members.size()) >= min_points) large = true;
+      if (member_count >= enough) large = true;
     }
-    for (int32_t p : members) {
-      state[static_cast<size_t>(p)] = large ? 1 : 2;
-      if (!large) remove(static_cast<size_t>(p));
+    for (size_t m = 0; m < member_count; ++m) {
+      const size_t p = static_cast<size_t>(members[m]);
+      state[p] = large ? 1 : 2;
+      if (!large) remove(p);
     }
   }
 }

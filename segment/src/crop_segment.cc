@@ -160,9 +160,10 @@ void Grow3d(const Features& f, int rounds, Mask* m, Allowed allowed, const std::
 
 // Removes 3-D regions (10 mm connectivity) of `m` with fewer than `min_points` points.
 void FilterRegions3d(const Features& f, int min_points, Mask* m) {
+  uint8_t* mask = m->data();
   RemoveSmallRegions(
-      f, m->size(), min_points, [&](size_t i) { return (*m)[i] != 0; }, [](size_t) { return false; },
-      [&](size_t i) { (*m)[i] = 0; });
+      f, m->size(), min_points, [mask](size_t i) { return mask[i] != 0; }, [](size_t) { return false; },
+      [mask](size_t i) { mask[i] = 0; });
 }
 
 }  // namespace
