@@ -275,19 +275,17 @@ float PointCurvature(const Frame& fr, const CropOptions& o, const Features& f, s
   return Curvature(m, cnt);
 }
 
-// Pass 1 of ComputeNeighbours (the search), on one frame.
-struct ForwardSearch {
+// The window search's input (ComputeNeighbours), one frame.
+struct SearchInput {
   const float* X;
   const float* Y;
   const float* Z;
   const uint8_t* valid;
   int w, h;
   size_t n;
-  float r, r2, bound_f;
+  float r, r2, bound_f;       // radius, its square, the square window's bound (ComputeNeighbours)
   int max_window;
-  std::vector<int32_t>* fwd;  // the forward neighbours, grown as needed (8 ints of slack)
-  int32_t* fwd_start;         // [i]: where point i's list starts
-  int32_t* count;             // [i + 1] += neighbours found of point i
+  float focal_r2;             // (f r)^2, the disk
 };
 
 // For an 8-bit mask, the indices of its set bits, packed first (the AVX2 search).
@@ -307,7 +305,7 @@ const LaneTable8 kLanes8;
 // One group of a window row's candidates, G::kWidth at a time: the distance test and the kept
 // indices packed at `out` by a lane table; returns how many were kept. The SSE2 group (the x86-64
 // baseline) and the AVX2 one (chosen at run time) do the same float operations, so they keep the
-// same neighbours; SearchForward below is their one outer loop.
+// same neighbours; SearchSymmetric below is their one outer loop.
 struct Sse2Group {
   static constexpr int kWidth = 4;
   struct Point {
@@ -325,12 +323,22 @@ struct Sse2Group {
                      _mm_add_epi32(_mm_set1_epi32(static_cast<int32_t>(j)), _mm_load_si128(reinterpret_cast<const __m128i*>(kLanes[mask]))));
     return kLaneCount[mask];
   }
+  // The same with the lanes to keep given as a bit mask.
+  static size_t TestMask(const Point& p, const float* X, const float* Y, const float* Z, size_t j, int keep, int32_t* out) {
+    const __m128 dx = _mm_sub_ps(_mm_loadu_ps(X + j), p.x), dy = _mm_sub_ps(_mm_loadu_ps(Y + j), p.y),
+                 dz = _mm_sub_ps(_mm_loadu_ps(Z + j), p.z);
+    const __m128 d2 = _mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, dx), _mm_mul_ps(dy, dy)), _mm_mul_ps(dz, dz));
+    const int mask = _mm_movemask_ps(_mm_cmple_ps(d2, p.r2)) & keep;
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out),
+                     _mm_add_epi32(_mm_set1_epi32(static_cast<int32_t>(j)), _mm_load_si128(reinterpret_cast<const __m128i*>(kLanes[mask]))));
+    return kLaneCount[mask];
+  }
 };
 
 // Eight candidates at a time: a row of the usual 7-pixel window in one step. Measured (bench-tof,
 // thread CPU time, same run): the neighbour step broccoli 1.46 -> 1.23 ms per frame, green bean
 // 1.55 -> 1.32 ms. Not always_inline: GCC refuses an AVX2 always_inline callee inside the generic
-// template; SearchForwardAvx2 is `flatten`, which inlines it there (no call is left).
+// template; SearchSymmetricAvx2 is `flatten`, which inlines it there (no call is left).
 struct Avx2Group {
   static constexpr int kWidth = 8;
   struct Point {
@@ -349,61 +357,155 @@ struct Avx2Group {
     _mm256_storeu_si256(reinterpret_cast<__m256i*>(out), _mm256_add_epi32(_mm256_set1_epi32(static_cast<int32_t>(j)), packed));
     return static_cast<size_t>(__builtin_popcount(static_cast<unsigned>(mask)));
   }
+  __attribute__((target("avx2"))) static size_t TestMask(const Point& p, const float* X, const float* Y, const float* Z, size_t j, int keep,
+                                                         int32_t* out) {
+    const __m256 dx = _mm256_sub_ps(_mm256_loadu_ps(X + j), p.x), dy = _mm256_sub_ps(_mm256_loadu_ps(Y + j), p.y),
+                 dz = _mm256_sub_ps(_mm256_loadu_ps(Z + j), p.z);
+    const __m256 d2 = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)), _mm256_mul_ps(dz, dz));
+    const int mask = _mm256_movemask_ps(_mm256_cmp_ps(d2, p.r2, _CMP_LE_OQ)) & keep;
+    const __m256i packed = _mm256_load_si256(reinterpret_cast<const __m256i*>(kLanes8.lanes[mask]));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out), _mm256_add_epi32(_mm256_set1_epi32(static_cast<int32_t>(j)), packed));
+    return static_cast<size_t>(__builtin_popcount(static_cast<unsigned>(mask)));
+  }
 };
 
 // Out of line, so that flattening the AVX2 search does not pull the vector's growth into it.
-__attribute__((noinline)) void GrowForward(std::vector<int32_t>* fwd, size_t needed) { fwd->resize(2 * needed); }
+__attribute__((noinline)) void GrowList(std::vector<int32_t>* list, size_t needed) { list->resize(2 * needed); }
 
+// For a squared disk radius class c (0..15) and a row offset d (0..3), the lanes (bit 3 = the
+// point's column) of the columns du with du^2 + d^2 <= c.
+struct ChordTable {
+  int mask[16][4];
+  ChordTable() {
+    for (int c = 0; c < 16; ++c)
+      for (int d = 0; d < 4; ++d) {
+        mask[c][d] = 0;
+        for (int du = -3; du <= 3; ++du)
+          if (du * du + d * d <= c) mask[c][d] |= 1 << (3 + du);
+      }
+  }
+};
+const ChordTable kChords;
+
+// The window's candidates [a, b] of one row, G::kWidth at a time, appended at out + k.
 template <class G>
-__attribute__((always_inline)) inline size_t SearchForward(const ForwardSearch& q) {
+__attribute__((always_inline)) inline size_t ScanRow(const typename G::Point& p, const float* __restrict X, const float* __restrict Y,
+                                                     const float* __restrict Z, size_t row, int a, int b, size_t n, float px, float py,
+                                                     float pz, float r2, int32_t* __restrict out, size_t k) {
+  int uu = a;
+  for (; uu <= b && row + uu + G::kWidth <= n; uu += G::kWidth) k += G::Test(p, X, Y, Z, row + uu, std::min(G::kWidth, b - uu + 1), out + k);
+  for (; uu <= b; ++uu) {
+    const size_t j = row + uu;
+    const float dx = X[j] - px, dy = Y[j] - py, dz = Z[j] - pz;
+    out[k] = static_cast<int32_t>(j);
+    k += dx * dx + dy * dy + dz * dz <= r2;  // NaN (invalid) fails too
+  }
+  return k;
+}
+
+// The CSR graph in one pass: every point tests its whole window, earlier rows included, and
+// writes its sorted list straight into `adj` (each pair is tested from both ends). It replaces
+// a forward search (each pair found once, from its earlier point) followed by a count scatter
+// and a transpose into CSR, which cost more than the repeated distance tests. The same graph:
+// an uncapped window holds every neighbour of its point (the bound in ComputeNeighbours), the
+// test is the same float expression from either end (a - b = -(b - a) exactly), and capped
+// windows are handled below. Lists in pixel order, as before.
+template <class G>
+__attribute__((always_inline)) inline size_t SearchSymmetric(const SearchInput& q, std::vector<int32_t>* adj, int32_t* __restrict start,
+                                                             uint16_t* __restrict nc) {
   const float* __restrict X = q.X;
   const float* __restrict Y = q.Y;
   const float* __restrict Z = q.Z;
   const uint8_t* __restrict valid = q.valid;
   const int w = q.w, h = q.h, max_window = q.max_window;
   const size_t n = q.n;
-  const float r = q.r, r2 = q.r2, bound_f = q.bound_f;
-  const size_t max_candidates = static_cast<size_t>(max_window) * (2 * max_window + 2);
+  const float r = q.r, r2 = q.r2, bound_f = q.bound_f, focal_r2 = q.focal_r2;
+  const size_t max_candidates = static_cast<size_t>(2 * max_window + 1) * (2 * max_window + 2);
   size_t k = 0;
   for (int v = 0; v < h; ++v) {
     for (int u = 0; u < w; ++u) {
       const size_t i = static_cast<size_t>(v) * w + u;
-      q.fwd_start[i] = static_cast<int32_t>(k);
+      start[i] = static_cast<int32_t>(k);
+      nc[i] = 0;
       if (!valid[i]) continue;
-      if (q.fwd->size() < k + max_candidates + 8) GrowForward(q.fwd, k + max_candidates + 8);
-      int32_t* __restrict out = q.fwd->data();
+      if (adj->size() < k + max_candidates + 8) GrowList(adj, k + max_candidates + 8);
+      int32_t* __restrict out = adj->data();
       const float px = X[i], py = Y[i], pz = Z[i];
-      // ceil(bound / (z - r)), or one more (a larger window finds the same neighbours): the
-      // truncation instead of std::ceil, a library call per point without SSE4.1.
       const float zr = pz - r;
-      const int win = zr > 1e-3f ? std::min(max_window, static_cast<int>(bound_f / zr) + 1) : max_window;
       const size_t first = k;
+      // A window capped by max_window (a point closer than bound / max_window + r) may miss
+      // neighbours: it is the full square of max_window, both ways, and the graph is then the
+      // one the forward search defined (a pair from its earlier point's window): a pair of an
+      // uncapped and a capped point lies within the uncapped one's window, so within
+      // max_window, and is found from both ends; two capped points find each other exactly
+      // when they are within max_window of each other.
+      const bool capped = !(zr > 1e-3f && static_cast<int>(bound_f / zr) + 1 <= max_window);
+      // The square window (the forward search's) ...
+      const int win = capped ? max_window : static_cast<int>(bound_f / zr) + 1;
+      // ... narrowed to a disk: a neighbour at offset d (|d| <= r) lands at the pixel offset
+      // (du, dv) = f / z_q (dx - t dz, dy - s dz), t = x/z, s = y/z of this point, whose norm is
+      // at most f r sqrt(1 + t^2 + s^2) / (z - r) (the largest singular value of
+      // [1 0 -t; 0 1 -s]), so du^2 + dv^2 <= R^2. With a 1 % margin on R (rounding, focal); the rows
+      // and columns stay within the square, which bounds each axis on its own.
+      const float t = px / pz, s = py / pz;
+      const float disk2 = capped ? 1e9f : focal_r2 * (1.0f + t * t + s * s) / (zr * zr) * 1.02f + 1e-3f;
       const typename G::Point p = G::Broadcast(px, py, pz, r2);
-      for (int dv = 0; dv <= win && v + dv < h; ++dv) {
-        const int u0 = dv == 0 ? u + 1 : std::max(0, u - win), u1 = std::min(w - 1, u + win);
+      if (disk2 < 16.0f && w >= 8) {
+        // R < 4, the usual case: rows -R..R (2 or 3), each one 8-pixel group (u - 3 .. u + 4,
+        // moved inside the frame) with the lanes of the disk's chord kept, from a table (on the
+        // integer lattice du^2 + dv^2 <= disk2 is du^2 + dv^2 <= floor(disk2), exactly); rows
+        // beyond the frame keep none. A fixed amount of work per point, without the row and
+        // column loops, whose varying trip counts mispredicted (perf). Lanes in pixel order.
+        const int cls = static_cast<int>(disk2);
+        const int base = std::min(std::max(u - 3, 0), w - 8);
+        const int shift = u - base - 3;  // -3..4: where u's lane is, against lane 3
+        const int self = 1 << (u - base);
+        const int rows = cls >= 9 ? 3 : 2;
+        for (int d = -rows; d <= rows; ++d) {
+          const int chord = kChords.mask[cls][d < 0 ? -d : d];
+          int keep = shift >= 0 ? (chord << shift) & 0xff : chord >> -shift;
+          keep &= d == 0 ? ~self : -1;
+          const int vv = v + d;
+          keep = vv >= 0 && vv < h ? keep : 0;
+          const size_t j = static_cast<size_t>(std::min(std::max(vv, 0), h - 1)) * w + base;
+          for (int g = 0; g < 8; g += G::kWidth) k += G::TestMask(p, X, Y, Z, j + g, (keep >> g) & ((1 << G::kWidth) - 1), out + k);
+        }
+        nc[i] = static_cast<uint16_t>(k - first);
+        continue;
+      }
+      int half[32];
+      int rows = win;
+      while (rows > 0 && static_cast<float>(rows * rows) > disk2) --rows;
+      for (int d = 0, a = win; d <= rows; ++d) {
+        const float left = disk2 - static_cast<float>(d * d);
+        while (a > 0 && static_cast<float>(a * a) > left) --a;
+        half[d] = a;
+      }
+      for (int dv = -std::min(rows, v); dv <= rows && v + dv < h; ++dv) {
         const size_t row = static_cast<size_t>(v + dv) * w;
-        int uu = u0;
-        // Measured faster than the scalar loop below, which the compiler does not vectorise (the
-        // packing). The last group of a row may reach past its end into the next row: those
-        // lanes are masked off.
-        for (; uu <= u1 && row + uu + G::kWidth <= n; uu += G::kWidth)
-          k += G::Test(p, X, Y, Z, row + uu, std::min(G::kWidth, u1 - uu + 1), out + k);
-        for (; uu <= u1; ++uu) {
-          const size_t j = row + uu;
-          const float dx = X[j] - px, dy = Y[j] - py, dz = Z[j] - pz;
-          out[k] = static_cast<int32_t>(j);
-          k += dx * dx + dy * dy + dz * dz <= r2;  // NaN (invalid) fails too
+        const int hw = half[dv < 0 ? -dv : dv];
+        const int u0 = std::max(0, u - hw), u1 = std::min(w - 1, u + hw);
+        if (dv == 0) {
+          k = ScanRow<G>(p, X, Y, Z, row, u0, u - 1, n, px, py, pz, r2, out, k);
+          k = ScanRow<G>(p, X, Y, Z, row, u + 1, u1, n, px, py, pz, r2, out, k);
+        } else {
+          k = ScanRow<G>(p, X, Y, Z, row, u0, u1, n, px, py, pz, r2, out, k);
         }
       }
-      q.count[i + 1] += static_cast<int32_t>(k - first);
-      for (size_t e = first; e < k; ++e) ++q.count[static_cast<size_t>(out[e]) + 1];
+      nc[i] = static_cast<uint16_t>(std::min<size_t>(k - first, 65535));
     }
   }
+  start[n] = static_cast<int32_t>(k);
   return k;
 }
 
-size_t SearchForwardSse2(const ForwardSearch& q) { return SearchForward<Sse2Group>(q); }
-__attribute__((target("avx2"), flatten)) size_t SearchForwardAvx2(const ForwardSearch& q) { return SearchForward<Avx2Group>(q); }
+size_t SearchSymmetricSse2(const SearchInput& q, std::vector<int32_t>* adj, int32_t* start, uint16_t* nc) {
+  return SearchSymmetric<Sse2Group>(q, adj, start, nc);
+}
+__attribute__((target("avx2"), flatten)) size_t SearchSymmetricAvx2(const SearchInput& q, std::vector<int32_t>* adj, int32_t* start,
+                                                                     uint16_t* nc) {
+  return SearchSymmetric<Avx2Group>(q, adj, start, nc);
+}
 
 }  // namespace
 
@@ -421,38 +523,18 @@ void ComputeNeighbours(const Frame& fr, const CropOptions& o, Features* f, bool 
   const float* __restrict Y = fr.y.data();
   const float* __restrict Z = fr.z.data();
   const uint8_t* __restrict valid = fr.valid.data();
-  // Pass 1, the search: the forward neighbours of each point (in a later row, or to its right),
-  // in pixel order. Each pair is found once, from the point whose window holds the other (every
-  // point's window holds all of its neighbours). The candidate is stored unconditionally and
-  // kept by advancing the count (no branch on the distance test, which mispredicts often).
-  // Scratch kept per thread: fresh buffers per frame cost page faults on every frame.
-  thread_local std::vector<int32_t> fwd, fwd_start, fill;
-  fwd_start.resize(n + 1);
-  if (fwd.size() < n * 8) fwd.resize(n * 8);
-  std::vector<int32_t>& count = f->start;  // counts at [i + 1] first, then the CSR offsets
-  count.assign(n + 1, 0);
-  ForwardSearch q{X, Y, Z, valid, w, h, n, r, r2, bound_f, o.max_window_px, &fwd, fwd_start.data(), count.data()};
-  const size_t k = CropUsesAvx2() ? SearchForwardAvx2(q) : SearchForwardSse2(q);
-  fwd_start[n] = static_cast<int32_t>(k);
-  for (size_t i = 0; i < n; ++i) count[i + 1] += count[i];
-  const std::vector<int32_t>& start = f->start;
-  f->adj.resize(static_cast<size_t>(start[n]));
-  fill.assign(start.begin(), start.end() - 1);
+  // One pass over the pixels builds the CSR graph (SearchSymmetric), straight into f->adj,
+  // which keeps its slack (Features: the lists end at start[n]): shrinking it would zero-fill
+  // the slack again on the next frame, and a copy out of a scratch cost as much.
+  f->start.resize(n + 1);
   f->nc.resize(n);
+  const double focal_r = std::max(f->focal_px, 1.0) * r;
+  const SearchInput q{X, Y, Z, valid, w, h, n, r, r2, bound_f, o.max_window_px, static_cast<float>(focal_r * focal_r)};
+  if (CropUsesAvx2()) SearchSymmetricAvx2(q, &f->adj, f->start.data(), f->nc.data());
+  else SearchSymmetricSse2(q, &f->adj, f->start.data(), f->nc.data());
   f->curvature.assign(n, std::numeric_limits<float>::quiet_NaN());
-  int32_t* __restrict adj = f->adj.data();
-  // Pass 2: the CSR graph. When point i is reached, its earlier neighbours are already in its
-  // list (written by them, in pixel order) and its forward ones follow: each list is sorted,
-  // complete, and sums its offsets in the same order as a per-pair accumulation would.
-  for (size_t i = 0; i < n; ++i) {
-    for (int32_t e = fwd_start[i]; e < fwd_start[i + 1]; ++e) {
-      const int32_t j = fwd[static_cast<size_t>(e)];
-      adj[fill[i]++] = j;
-      adj[fill[static_cast<size_t>(j)]++] = static_cast<int32_t>(i);
-    }
-    f->nc[i] = static_cast<uint16_t>(std::min(start[i + 1] - start[i], 65535));
-    if (with_curvature) f->curvature[i] = PointCurvature(fr, o, *f, i);
-  }
+  if (with_curvature)
+    for (size_t i = 0; i < n; ++i) f->curvature[i] = PointCurvature(fr, o, *f, i);
 }
 
 void ComputeCurvature(const Frame& fr, const CropOptions& o, const std::vector<uint8_t>& wanted, Features* f) {

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Eigenvalues>
+#include <algorithm>
 #include <cmath>
 
 #include "phenopod/segment/crop.h"
@@ -74,6 +75,35 @@ TEST(CropFeatures, WindowSearchEqualsPclRadiusSearch) {
   EXPECT_GT(total, f.size() * 3) << "the test frame should have neighbours";
 }
 
+// Points so close that their window is capped by max_window (here a band at 0.3 m next to one
+// at 0.9 m): the graph is PCL's radius graph restricted to pixel offsets within max_window, and
+// symmetric (SearchSymmetric handles capped and uncapped ends alike).
+TEST(CropFeatures, CappedWindowsKeepTheRadiusPairsWithinTheWindow) {
+  sim::Rng rng(5);
+  Frame f = MakeFrame([&](int u, int) { return (u < 60 ? 0.3 : 0.9) + rng.Normal(0, 0.002); });
+  CropOptions o;
+  o.max_window_px = 5;
+  Features ours, pcl;
+  ComputeNeighbours(f, o, &ours);
+  ComputeNeighboursPcl(f, o, &pcl);
+  size_t dropped = 0, kept = 0;
+  for (size_t i = 0; i < f.size(); ++i) {
+    std::vector<int32_t> expected;
+    for (int32_t k = pcl.start[i]; k < pcl.start[i + 1]; ++k) {
+      const int32_t j = pcl.adj[static_cast<size_t>(k)];
+      const int du = j % kW - static_cast<int>(i % kW), dv = j / kW - static_cast<int>(i / kW);
+      if (std::abs(du) <= o.max_window_px && std::abs(dv) <= o.max_window_px) expected.push_back(j);
+      else ++dropped;
+    }
+    std::sort(expected.begin(), expected.end());
+    const std::vector<int32_t> got(ours.adj.begin() + ours.start[i], ours.adj.begin() + ours.start[i + 1]);
+    ASSERT_EQ(got, expected) << "pixel " << i;  // sorted: pixel order
+    kept += got.size();
+  }
+  EXPECT_GT(dropped, 0u) << "the close band should have neighbours beyond the capped window";
+  EXPECT_GT(kept, f.size() * 3);
+}
+
 TEST(CropFeatures, CurvatureOnlyWhereWantedEqualsTheFullPass) {
   sim::Rng rng(11);
   const Frame f = MakeFrame([&](int u, int v) { return 0.7 + 0.3 * v / kH + 0.02 * std::sin(u * 0.2) + rng.Normal(0, 0.003); });
@@ -85,7 +115,8 @@ TEST(CropFeatures, CurvatureOnlyWhereWantedEqualsTheFullPass) {
   for (size_t i = 0; i < f.size(); i += 3) wanted[i] = 1;
   ComputeCurvature(f, o, wanted, &lazy);
   EXPECT_EQ(lazy.nc, full.nc);
-  EXPECT_EQ(lazy.adj, full.adj);
+  ASSERT_EQ(lazy.start.back(), full.start.back());
+  EXPECT_TRUE(std::equal(lazy.adj.begin(), lazy.adj.begin() + lazy.start.back(), full.adj.begin()));
   size_t defined = 0;
   for (size_t i = 0; i < f.size(); ++i) {
     if (!wanted[i]) {

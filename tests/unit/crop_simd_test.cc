@@ -3,6 +3,8 @@
 // that they give the same neighbour graph and the same labels, byte for byte, as the AVX2 path.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 #include "phenopod/core/pcd.h"
 #include "phenopod/core/scan.h"
 #include "phenopod/segment/crop_stage.h"
@@ -61,7 +63,9 @@ void ExpectSameOutput(sim::TofCrop sim_crop, Crop crop, uint64_t seed) {
   for (size_t c = 0; c < a.frame_labels.size(); ++c) {
     EXPECT_EQ(a.features[c].nc, b.features[c].nc) << "frame " << c;
     EXPECT_EQ(a.features[c].start, b.features[c].start) << "frame " << c;
-    EXPECT_EQ(a.features[c].adj, b.features[c].adj) << "frame " << c;
+    const auto& fa = a.features[c];
+    const auto& fb = b.features[c];
+    EXPECT_TRUE(std::equal(fa.adj.begin(), fa.adj.begin() + fa.start.back(), fb.adj.begin(), fb.adj.begin() + fb.start.back())) << "frame " << c;
     EXPECT_EQ(a.frame_labels[c], b.frame_labels[c]) << "frame " << c << ", per frame";
     EXPECT_EQ(a.pass_labels[c], b.pass_labels[c]) << "frame " << c << ", after the across-frame steps";
     for (size_t i = 0; i < a.pass_labels[c].size(); ++i) {

@@ -145,7 +145,8 @@ struct Features {
   std::vector<uint16_t> nc;
   std::vector<float> curvature;     // NaN where undefined
   std::vector<float> gz, gi, api;
-  // 3-D neighbours within the radius, CSR: neighbours of i are adj[start[i] .. start[i+1]).
+  // 3-D neighbours within the radius, CSR: neighbours of i are adj[start[i] .. start[i+1]),
+  // each list in pixel order; adj may be longer than start[n] (ComputeNeighbours keeps slack).
   std::vector<int32_t> start, adj;
   double focal_px = 0;              // estimated from the cloud
 };
