@@ -145,7 +145,8 @@ struct Features {
   std::vector<uint16_t> nc;
   std::vector<float> curvature;     // NaN where undefined
   std::vector<float> gz, gi, api;
-  // 3-D neighbours within the radius, CSR: neighbours of i are adj[start[i] .. start[i+1]).
+  // 3-D neighbours within the radius, CSR: neighbours of i are adj[start[i] .. start[i+1]),
+  // each list in pixel order; adj may be longer than start[n] (ComputeNeighbours keeps slack).
   std::vector<int32_t> start, adj;
   double focal_px = 0;              // estimated from the cloud
 };
@@ -166,6 +167,14 @@ void ComputeNeighboursPcl(const Frame& frame, const CropOptions& options, Featur
 void RemoveSparseRegions(const CropOptions& options, const Features& features, Frame* frame);
 void ComputeGradients(const Frame& frame, Features* features);
 void ComputeApi(const Frame& frame, Features* features);
+
+// The SIMD kernels of the window search and of the across-frame projections: AVX2 where the CPU
+// has it (kAuto), or the SSE2/scalar fallbacks (kBaseline) that a CPU without AVX2 runs. Both
+// give the same labels (the same float operations); kBaseline lets a test on an AVX2 machine
+// check that. Process-wide.
+enum class CropSimd { kAuto, kBaseline };
+void SetCropSimd(CropSimd simd);
+bool CropUsesAvx2();  // the choice in force
 
 // Per-step times of one frame, milliseconds.
 struct StepTimes {
