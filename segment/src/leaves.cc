@@ -63,6 +63,12 @@ void LeavesOptions::Declare(OptionSet& s) {
   s.Add("leaves.merge_iou", &merge_iou, "contours overlapping at this IoU are one leaf", InRange(0.05, 1.0));
   s.Add("leaves.split.enabled", &split_depth_steps, "split a leaf whose depth pixels fall apart into parts of min_leaf_px across depth steps (beyond the paper)");
   s.Add("leaves.split.step_m", &split_step_m, "depth step between 4-neighbours that separates the parts, m", GreaterThan(0.0));
+  s.Add("leaves.split.normals.enabled", &split_normals, "split a leaf whose normals form two orientations that one quadric cannot follow (touching leaves at one depth; beyond the paper)");
+  s.Add("leaves.split.normals.min_px", &split_normal_min_px, "leaves with fewer pixels are not tested", AtLeast(1));
+  s.Add("leaves.split.normals.step_px", &split_normal_step_px, "normals from central differences of the smoothed depth this many px apart", InRange(1, 10));
+  s.Add("leaves.split.normals.min_angle_deg", &split_normal_min_angle_deg, "the two parts' mean normals differ by at least this, degrees", InRange(0.0, 90.0));
+  s.Add("leaves.split.normals.min_part", &split_normal_min_part, "each part holds at least this fraction of the leaf's pixels with a normal", InRange(0.0, 0.5));
+  s.Add("leaves.split.normals.min_ratio", &split_normal_min_ratio, "one quadric over both parts fits at least this many times worse (RMS) than the worse part alone", AtLeast(1.0));
   s.Add("leaves.merge.enabled", &merge_surfaces, "merge adjacent leaves that one quadric surface fits as well as each alone (beyond the paper)");
   s.Add("leaves.merge.max_rms_m", &merge_max_rms_m, "largest RMS residual of the joint quadric fit, m", GreaterThan(0.0));
   s.Add("leaves.merge.max_ratio", &merge_max_ratio, "joint fit RMS at most this times the worse fit of the two alone", GreaterThan(0.0));
@@ -463,6 +469,20 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   Gvf(edge, o.gvf_mu, o.gvf_iterations, &u, &v);
   res.times.gvf_ms = Ms(t);
 
+  // Intrinsics from the organized cloud itself: x/z is linear in the column, y/z in the row.
+  double sxx = 0, sx = 0, sxy = 0, sy = 0, cnt = 0, tyy = 0, ty = 0, tyz = 0, tz = 0;
+  for (int r = 0; r < h; r += 4)
+    for (int c = 0; c < w; c += 4) {
+      const size_t i = static_cast<size_t>(r) * w + c;
+      if (!(f.z[i] > 0)) continue;
+      const double a = c + 0.5, b = f.x[i] / f.z[i], e = r + 0.5, g = f.y[i] / f.z[i];
+      sxx += a * a, sx += a, sxy += a * b, sy += b, tyy += e * e, ty += e, tyz += e * g, tz += g, cnt += 1;
+    }
+  const double kx = (cnt * sxy - sx * sy) / (cnt * sxx - sx * sx), ky = (cnt * tyz - ty * tz) / (cnt * tyy - ty * ty);
+  const double fx = 1.0 / kx, cx = -(sy - kx * sx) / cnt * fx, fy = 1.0 / ky, cy = -(tz - ky * ty) / cnt * fy;
+  spdlog::debug("{}: intrinsics from the cloud fx {:.2f} fy {:.2f} cx {:.2f} cy {:.2f}", f.id, fx, fy, cx, cy);
+  auto ray = [&](double col, double row) -> Eigen::Vector3d { return Eigen::Vector3d((col - cx) / fx, (row - cy) / fy, 1.0); };
+
   // 3. Centres of divergence, Eqs. 4-6 on the GVF grid, inside the vegetation.
   t = Clock::now();
   cv::Mat veg_small;
@@ -704,6 +724,126 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     for (const int i : owned)
       if (label[i] >= 0) own[i] = label[i];
   }
+  // Beyond the paper, normal split: two leaves that touch with no depth step between them (one
+  // lying on the other) give no GVF edge, and one contour takes both. They almost always differ
+  // in orientation (tuning frames: 30-70 degrees between the two GT normals in 17 of 19 such
+  // pairs), while one leaf's normal turns smoothly. Each leaf of split.normals.min_px or more
+  // gets a normal per depth pixel from the smoothed depth (central differences
+  // split.normals.step_px apart, all four inside the leaf); 2-means on the normals, and the
+  // largest 4-connected part of each cluster. The leaf is split when both parts hold at least
+  // split.normals.min_part of its normal pixels (and min_leaf_px), their mean normals differ by
+  // split.normals.min_angle_deg, and one quadric over both fits at least split.normals.min_ratio
+  // times worse than the worse part alone (a twisted or cupped leaf is one quadric; the surface
+  // merge below tests the same thing the other way round). The leaf's other pixels go to the
+  // part nearest inside the leaf, as in the depth-step split.
+  if (o.split_normals) {
+    int* own = owner.ptr<int>(0);
+    const int groups = static_cast<int>(masks.size());
+    thread_local std::vector<std::vector<int>> members;
+    if (int(members.size()) < groups) members.resize(groups);
+    for (auto& m : members) m.clear();
+    for (const int i : owned) members[own[i]].push_back(i);
+    thread_local std::vector<Eigen::Vector3f> normal;
+    thread_local std::vector<int> cluster, label, queue;
+    normal.resize(n);
+    cluster.resize(n);
+    label.resize(n);
+    const int k = o.split_normal_step_px;
+    const float* fz = filled.ptr<float>(0);
+    auto point = [&](int i) -> Eigen::Vector3d { return ray(i % w + 0.5, i / w + 0.5) * double(fz[i]); };
+    const double cos_min = std::cos(o.split_normal_min_angle_deg * M_PI / 180.0);
+    std::vector<int> with_normal;
+    std::vector<Eigen::Vector3d> pa, pb, pab;
+    for (int g = 0; g < groups; ++g) {
+      const auto& mem = members[g];
+      if (int(mem.size()) < o.split_normal_min_px) continue;
+      with_normal.clear();
+      for (const int i : mem) {
+        cluster[i] = -1, label[i] = -1;
+        const int r = i / w, c = i % w;
+        if (!(f.z[i] > 0) || r < k || c < k || r + k >= h || c + k >= w) continue;
+        const int left = i - k, right = i + k, up = i - k * w, down = i + k * w;
+        if (own[left] != g || own[right] != g || own[up] != g || own[down] != g) continue;
+        Eigen::Vector3d nn = (point(right) - point(left)).cross(point(down) - point(up));
+        const double len = nn.norm();
+        if (!(len > 0)) continue;
+        nn /= len;
+        if (nn.z() > 0) nn = -nn;  // towards the camera
+        normal[i] = nn.cast<float>();
+        with_normal.push_back(i);
+      }
+      const int min_part = std::max(o.min_leaf_px, int(std::ceil(o.split_normal_min_part * with_normal.size())));
+      if (int(with_normal.size()) < 2 * min_part) continue;
+      // 2-means on the unit normals, seeded by the normal farthest from the mean and the one
+      // farthest from that.
+      Eigen::Vector3f mean = Eigen::Vector3f::Zero();
+      for (const int i : with_normal) mean += normal[i];
+      mean.normalize();
+      Eigen::Vector3f c0 = mean, c1 = mean;
+      float lo = 2;
+      for (const int i : with_normal)
+        if (normal[i].dot(mean) < lo) lo = normal[i].dot(mean), c0 = normal[i];
+      lo = 2;
+      for (const int i : with_normal)
+        if (normal[i].dot(c0) < lo) lo = normal[i].dot(c0), c1 = normal[i];
+      if (c0.dot(c1) > cos_min) continue;  // no two directions that far apart
+      for (int it = 0; it < 8; ++it) {
+        Eigen::Vector3f s0 = Eigen::Vector3f::Zero(), s1 = Eigen::Vector3f::Zero();
+        for (const int i : with_normal) {
+          cluster[i] = normal[i].dot(c1) > normal[i].dot(c0);
+          (cluster[i] ? s1 : s0) += normal[i];
+        }
+        if (s0.norm() == 0 || s1.norm() == 0) break;
+        c0 = s0.normalized(), c1 = s1.normalized();
+      }
+      if (c0.dot(c1) > cos_min) continue;
+      // The largest 4-connected part of each cluster (breadth-first over the leaf's normal pixels).
+      int best[2] = {-1, -1}, best_size[2] = {0, 0}, next = 0;
+      for (const int s : with_normal) {
+        if (label[s] >= 0) continue;
+        const int id = next++;
+        queue.clear();
+        queue.push_back(s);
+        label[s] = id;
+        for (size_t q = 0; q < queue.size(); ++q) {
+          const int i = queue[q], x = i % w, y = i / w;
+          for (int j : {x > 0 ? i - 1 : -1, x + 1 < w ? i + 1 : -1, y > 0 ? i - w : -1, y + 1 < h ? i + w : -1})
+            if (j >= 0 && own[j] == g && label[j] < 0 && cluster[j] == cluster[s]) label[j] = id, queue.push_back(j);
+        }
+        const int cl = cluster[s];
+        if (int(queue.size()) > best_size[cl]) best_size[cl] = int(queue.size()), best[cl] = id;
+      }
+      if (std::min(best_size[0], best_size[1]) < min_part) continue;
+      pa.clear(), pb.clear();
+      for (const int i : with_normal) {
+        if (label[i] == best[0]) pa.emplace_back(f.x[i], f.y[i], f.z[i]);
+        if (label[i] == best[1]) pb.emplace_back(f.x[i], f.y[i], f.z[i]);
+      }
+      const double ra = FitSurface(pa, false).rms, rb = FitSurface(pb, false).rms;
+      pab.assign(pa.begin(), pa.end());
+      pab.insert(pab.end(), pb.begin(), pb.end());
+      const double joint = FitSurface(pab, false).rms;
+      if (!(joint >= o.split_normal_min_ratio * std::max({ra, rb, 1e-4}))) continue;
+      // Split: the larger part keeps the leaf's index.
+      const int big = best_size[0] >= best_size[1] ? 0 : 1;
+      const int added = static_cast<int>(masks.size());
+      masks.emplace_back();
+      mask_area.push_back(0);
+      boxes.emplace_back();
+      parent.push_back(added);
+      queue.clear();
+      for (const int i : mem) cluster[i] = -1;  // reused: the part each pixel goes to
+      for (const int i : with_normal)
+        if (label[i] == best[0] || label[i] == best[1]) cluster[i] = (label[i] == best[big]) ? g : added, queue.push_back(i);
+      for (size_t q = 0; q < queue.size(); ++q) {
+        const int i = queue[q], x = i % w, y = i / w;
+        for (int j : {x > 0 ? i - 1 : -1, x + 1 < w ? i + 1 : -1, y > 0 ? i - w : -1, y + 1 < h ? i + w : -1})
+          if (j >= 0 && own[j] == g && cluster[j] < 0) cluster[j] = cluster[i], queue.push_back(j);
+      }
+      for (const int i : mem)
+        if (cluster[i] >= 0) own[i] = cluster[i];
+    }
+  }
   // Beyond the paper: a leaf that got two centres of divergence (a fold, a twist, a petiole's
   // shadow in the depth) can end up as two contours that meet without a depth edge between them.
   // Adjacent leaves merge when one quadric surface fits their joint points about as well as the
@@ -804,19 +944,6 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   uint16_t* inst = res.instances.ptr<uint16_t>(0);
   for (const int i : owned) inst[i] = static_cast<uint16_t>(id_of[own[i]]);
 
-  // Intrinsics from the organized cloud itself: x/z is linear in the column, y/z in the row.
-  double sxx = 0, sx = 0, sxy = 0, sy = 0, cnt = 0, tyy = 0, ty = 0, tyz = 0, tz = 0;
-  for (int r = 0; r < h; r += 4)
-    for (int c = 0; c < w; c += 4) {
-      const size_t i = static_cast<size_t>(r) * w + c;
-      if (!(f.z[i] > 0)) continue;
-      const double a = c + 0.5, b = f.x[i] / f.z[i], e = r + 0.5, g = f.y[i] / f.z[i];
-      sxx += a * a, sx += a, sxy += a * b, sy += b, tyy += e * e, ty += e, tyz += e * g, tz += g, cnt += 1;
-    }
-  const double kx = (cnt * sxy - sx * sy) / (cnt * sxx - sx * sx), ky = (cnt * tyz - ty * tz) / (cnt * tyy - ty * ty);
-  const double fx = 1.0 / kx, cx = -(sy - kx * sx) / cnt * fx, fy = 1.0 / ky, cy = -(tz - ky * ty) / cnt * fy;
-  spdlog::debug("{}: intrinsics from the cloud fx {:.2f} fy {:.2f} cx {:.2f} cy {:.2f}", f.id, fx, fy, cx, cy);
-  auto ray = [&](double col, double row) -> Eigen::Vector3d { return Eigen::Vector3d((col - cx) / fx, (row - cy) / fy, 1.0); };
   const double pitch = o.camera_pitch_deg * M_PI / 180.0;
   // Camera -> gravity frame (z up): x right, camera y down, camera z forward and pitched down.
   Eigen::Matrix3d world_from_camera;

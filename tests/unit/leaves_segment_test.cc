@@ -118,6 +118,53 @@ TEST(LeavesMeasure, DepthlessGreenPatchIsALeafFaintOneIsNot) {
   EXPECT_EQ(depthless, 1);
 }
 
+// Paints a green rectangle of the plane through p0 spanned by unit vectors e1, e2 (half sizes
+// h1, h2): the ray of every pixel that meets it inside the rectangle gets its point and colour.
+void PaintPlane(LeafFrame* f, const Eigen::Vector3d& p0, const Eigen::Vector3d& e1, double h1, const Eigen::Vector3d& e2, double h2) {
+  const Eigen::Vector3d normal = e1.cross(e2);
+  for (int r = 0; r < 480; ++r)
+    for (int c = 0; c < 640; ++c) {
+      const Eigen::Vector3d d((c + 0.5 - kCx) / kF, (r + 0.5 - kCy) / kF, 1.0);
+      const Eigen::Vector3d x = normal.dot(p0) / normal.dot(d) * d;
+      if (std::abs((x - p0).dot(e1)) > h1 || std::abs((x - p0).dot(e2)) > h2) continue;
+      const size_t i = r * 640 + c;
+      if (f->z[i] < x.z()) continue;  // nearer surface already there
+      f->x[i] = float(x.x()), f->y[i] = float(x.y()), f->z[i] = float(x.z());
+      f->red[i] = 40, f->green[i] = 120, f->blue[i] = 30;
+    }
+}
+
+// Two leaves that touch with no depth step: a fronto-parallel 10 x 10 cm square at 1 m, and
+// a square of the same size hinged to its right edge and turned 45 degrees away from the camera
+// (a crease, continuous depth). Known answer: two leaves, split along the crease (column of the
+// hinge), each with its own square's area; with split.normals off the contours take both as one.
+TEST(LeavesNormalSplit, TouchingLeavesAtOneDepthAreSplitAtTheCrease) {
+  LeafFrame f = Blank(2.0f);
+  const double half = 0.05, k = std::sqrt(0.5);
+  const Eigen::Vector3d hinge(0.0, 0.0, 1.0), up(0, 1, 0), away(k, 0, k);
+  PaintPlane(&f, hinge + Eigen::Vector3d(-half, 0, 0), Eigen::Vector3d(1, 0, 0), half, up, half);
+  PaintPlane(&f, hinge + half * away, away, half, up, half);
+  const int hinge_col = int(kCx);  // the hinge is on the optical axis' column
+  LeavesOptions off;
+  off.split_normals = false;
+  const LeafResult one = SegmentLeaves(f, off);
+  EXPECT_EQ(one.leaves.size(), 1u) << "the snakes alone already separate the pair: the test no longer tests the split";
+  const LeafResult r = SegmentLeaves(f, LeavesOptions{});
+  ASSERT_EQ(r.leaves.size(), 2u);
+  const double truth_cm2 = (2 * half) * (2 * half) * 1e4;
+  constexpr double kAreaTolerance = 0.1;     // the crease pixels go to either side
+  constexpr double kCreaseTolerancePx = 4;   // the parts meet within this of the hinge column
+  for (const auto& L : r.leaves) {
+    EXPECT_NEAR(L.area_cm2, truth_cm2, kAreaTolerance * truth_cm2);
+    int wrong_side = 0;
+    const bool left = L.u_px < hinge_col;
+    for (int row = 0; row < 480; ++row)
+      for (int col = 0; col < 640; ++col)
+        if (r.instances.at<uint16_t>(row, col) == L.id && (left ? col > hinge_col + kCreaseTolerancePx : col < hinge_col - kCreaseTolerancePx)) ++wrong_side;
+    EXPECT_EQ(wrong_side, 0) << "leaf " << L.id;
+  }
+}
+
 TEST(LeavesMeasure, AllInvalidDepthIsAnInputError) {
   LeafFrame f = Blank(std::nanf(""));
   EXPECT_THROW(SegmentLeaves(f, LeavesOptions{}), InputError);
