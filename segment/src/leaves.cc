@@ -60,9 +60,11 @@ void LeavesOptions::Declare(OptionSet& s) {
   s.Add("leaves.cod.reseed_rounds", &reseed_rounds, "reseeding rounds at most", InRange(1, 10));
   s.Add("leaves.snake.fill_px", &fill_px, "rings of unclaimed vegetation that go to the adjacent leaf (0 = none)", InRange(0, 50));
   s.Add("leaves.snake.fill_depth_m", &fill_depth_m, "largest depth step across which unclaimed vegetation joins a leaf, m", GreaterThan(0.0));
+  s.Add("leaves.snake.refill_small", &refill_small, "leaves under min_leaf_px after the splits and merge give their pixels back to the fill instead of being dropped");
   s.Add("leaves.merge_iou", &merge_iou, "contours overlapping at this IoU are one leaf", InRange(0.05, 1.0));
   s.Add("leaves.split.enabled", &split_depth_steps, "split a leaf whose depth pixels fall apart into parts of min_leaf_px across depth steps (beyond the paper)");
   s.Add("leaves.split.step_m", &split_step_m, "depth step between 4-neighbours that separates the parts, m", GreaterThan(0.0));
+  s.Add("leaves.split.min_part_px", &split_min_part_px, "depth pixels each part needs for the depth-step split", AtLeast(1));
   s.Add("leaves.split.normals.enabled", &split_normals, "split a leaf whose normals form two orientations that one quadric cannot follow (touching leaves at one depth; beyond the paper)");
   s.Add("leaves.split.normals.min_px", &split_normal_min_px, "leaves with fewer pixels are not tested", AtLeast(1));
   s.Add("leaves.split.normals.step_px", &split_normal_step_px, "normals from central differences of the smoothed depth this many px apart", InRange(1, 10));
@@ -632,7 +634,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   // Beyond the paper: contours stop a little short of their leaf's boundary and lose its rim, so
   // vegetation no contour holds goes to the adjacent leaf, a pixel ring at a time
   // (snake.fill_px rings), where the depth is continuous (within snake.fill_depth_m) or unknown.
-  {
+  auto fill_unowned = [&] {
     int* own = owner.ptr<int>(0);
     const float step = static_cast<float>(o.fill_depth_m);
     thread_local std::vector<int> next;  // kept across frames: fresh pages cost more than the pass
@@ -654,7 +656,8 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
       std::copy(next.begin(), next.end(), own);
       if (!changed) break;
     }
-  }
+  };
+  fill_unowned();
   // Beyond the paper: a contour that crossed a depth edge holds part of another leaf, most often
   // a small leaf behind whose own rim lost its depth (then no GVF edge stops the contour).
   // Within each leaf, depth pixels are joined across 4-neighbour steps of at most
@@ -696,7 +699,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     // Large parts per leaf; a leaf with two or more is split.
     std::map<int, std::vector<int>> large;  // leaf -> roots of its large parts
     for (const int i : owned)
-      if (f.z[i] > 0 && uf[i] == i && size[i] >= o.min_leaf_px) large[own[i]].push_back(i);
+      if (f.z[i] > 0 && uf[i] == i && size[i] >= o.split_min_part_px) large[own[i]].push_back(i);
     queue.clear();
     for (const auto& [leaf, roots] : large) {
       if (roots.size() < 2) continue;
@@ -913,6 +916,20 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
       while (merged_into[k] != k) k = merged_into[k];
       own[i] = k;
     }
+  }
+  // Beyond the paper: the splits leave small parts (split.min_part_px is far below min_leaf_px:
+  // the strip of a leaf behind that a front contour took often has only 20-60 depth pixels, its
+  // rim having lost depth). A leaf still under min_leaf_px after the merge would be dropped; with
+  // snake.refill_small its pixels are released and the fill above runs again, so that they join
+  // the adjacent leaf they are continuous with (most often the rest of the leaf behind).
+  if (o.refill_small) {
+    int* own = owner.ptr<int>(0);
+    std::vector<int> pixels(masks.size(), 0);
+    for (const int i : owned) ++pixels[own[i]];
+    bool released = false;
+    for (const int i : owned)
+      if (pixels[own[i]] < o.min_leaf_px) own[i] = -1, released = true;
+    if (released) fill_unowned();
   }
   // The depthless leaves, each its own instance, and part of the vegetation from here on.
   if (depthless_count > 0) {

@@ -61,9 +61,11 @@ struct LeavesOptions {
   double snake_balloon = 0.5;      // outward pressure, px per step
   int fill_px = 8;                 // unclaimed vegetation goes to the adjacent leaf, this many pixel rings
   double fill_depth_m = 0.01;      // across depth steps no larger than this
+  bool refill_small = true;        // leaves under min_leaf_px after split and merge go back to the fill (beyond the paper)
   double merge_iou = 0.5;          // contours of one leaf converging on each other are merged
   bool split_depth_steps = true;   // a leaf whose depth falls apart into parts across steps is split into them
   double split_step_m = 0.015;     // ... a step between 4-neighbours larger than this
+  int split_min_part_px = 15;      // ... when two or more parts have at least this many depth pixels each
   bool split_normals = true;       // a leaf whose normals fall into two orientations that one quadric cannot follow is split
   int split_normal_min_px = 300;   // ... leaves with at least this many pixels are tested
   int split_normal_step_px = 2;    // ... normals from central differences this far apart
