@@ -80,6 +80,8 @@ void LeavesOptions::Declare(OptionSet& s) {
               "surface whose area is the leaf's: quadric (fitted to the leaf's points, each pixel's ray meets it) or mesh (smoothed depth)");
   s.Add("leaves.area.smooth_sigma_px", &smooth_sigma_px, "depth smoothing inside a leaf before triangulation, px", InRange(0.0, 10.0));
   s.Add("leaves.area.max_stretch", &area_max_stretch, "a pixel's surface patch is at most this times its fronto-parallel footprint", AtLeast(1.0));
+  s.Add("leaves.area.min_points", &area_min_points, "leaves with fewer depth points get no area (empty in leaves.csv)", AtLeast(3));
+  s.Add("leaves.area.robust_passes", &area_robust_passes, "outlier-rejecting refits of the area's quadric, each in the PCA frame of the inliers (1 = one refit in the first frame)", InRange(1, 10));
   s.Add("leaves.camera_pitch_deg", &camera_pitch_deg, "camera pitch below horizontal (no roll), for angles to vertical", InRange(-90.0, 90.0));
 }
 
@@ -242,27 +244,38 @@ struct Surface {
   bool ok = false;
 };
 
-Surface FitSurface(const std::vector<Eigen::Vector3d>& pts, bool robust) {
+Surface FitSurface(const std::vector<Eigen::Vector3d>& pts, bool robust, int robust_passes = 1) {
   Surface s;
   if (pts.size() < 3) return s;
-  for (const auto& q : pts) s.mean += q;
-  s.mean /= double(pts.size());
-  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
-  for (const auto& q : pts) cov += (q - s.mean) * (q - s.mean).transpose();
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
-  s.frame.row(0) = eig.eigenvectors().col(2).transpose();
-  s.frame.row(1) = eig.eigenvectors().col(1).transpose();
-  s.frame.row(2) = eig.eigenvectors().col(0).transpose();
   const int terms = pts.size() >= 12 ? 6 : 3;  // too few points for curvature: the plane
   // Scratch kept across calls and frames (here and in the split and merge steps below): on the
   // bench machine the page faults of fresh buffers cost more than the arithmetic.
   thread_local std::vector<Eigen::Vector3d> local;
   thread_local std::vector<char> use;
   thread_local std::vector<double> res;
-  local.resize(pts.size());
-  for (size_t k = 0; k < pts.size(); ++k) local[k] = s.frame * (pts[k] - s.mean);
   use.assign(pts.size(), 1);
-  for (int pass = 0; pass < (robust ? 2 : 1); ++pass) {
+  const int passes = robust ? 1 + std::max(robust_passes, 1) : 1;
+  for (int pass = 0; pass < passes; ++pass) {
+    // The PCA frame of the points in use: the first pass all of them; with area.robust_passes
+    // above 1 it is redone without the outliers (a strip of a leaf behind tilts the frame).
+    if (pass == 0 || robust_passes > 1) {
+      Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+      int m = 0;
+      for (size_t k = 0; k < pts.size(); ++k)
+        if (use[k]) mean += pts[k], ++m;
+      if (m < 3) break;
+      mean /= double(m);
+      Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+      for (size_t k = 0; k < pts.size(); ++k)
+        if (use[k]) cov += (pts[k] - mean) * (pts[k] - mean).transpose();
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
+      s.mean = mean;
+      s.frame.row(0) = eig.eigenvectors().col(2).transpose();
+      s.frame.row(1) = eig.eigenvectors().col(1).transpose();
+      s.frame.row(2) = eig.eigenvectors().col(0).transpose();
+      local.resize(pts.size());
+      for (size_t k = 0; k < pts.size(); ++k) local[k] = s.frame * (pts[k] - s.mean);
+    }
     // The upper triangle only (21 of the 36 sums), mirrored after: each sum is the same
     // products added in the same order, so the fit is bit-identical to the full outer product.
     double up[21] = {0}, rhs[6] = {0};
@@ -298,11 +311,12 @@ Surface FitSurface(const std::vector<Eigen::Vector3d>& pts, bool robust) {
       if (use[k]) ss += res[k] * res[k], ++m;
     }
     s.rms = std::sqrt(ss / std::max(m, 1));
-    // One refit without the points over 2.5 RMS off (mixed-depth rim pixels, a strip of the leaf
+    s.ok = true;
+    // A refit without the points over 2.5 RMS off (mixed-depth rim pixels, a strip of the leaf
     // behind): they pull a least-squares surface towards them.
-    for (size_t k = 0; k < local.size(); ++k) use[k] = std::abs(res[k]) <= 2.5 * s.rms;
+    if (pass + 1 < passes)
+      for (size_t k = 0; k < local.size(); ++k) use[k] = std::abs(res[k]) <= 2.5 * s.rms;
   }
-  s.ok = true;
   return s;
 }
 
@@ -992,6 +1006,10 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     leaf_box[id] = cv::Rect(c0, r0, c1 - c0 + 1, r1 - r0 + 1);
     if (L.points < 3) continue;
     mean /= L.points;
+    // Too few depth points (a leaf seen almost edge-on) to tell its area: left empty, as for a
+    // leaf without depth, rather than a surface guessed from a handful of points.
+    const bool area_known = L.points >= o.area_min_points;
+    if (!area_known) L.area_cm2 = std::nan("");
     Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
     for (int i : mem)
       if (f.z[i] > 0) {
@@ -1003,6 +1021,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     const Eigen::Vector3d nw = world_from_camera * normal;
     L.angle_deg = std::acos(std::clamp(std::abs(nw.z()), 0.0, 1.0)) * 180.0 / M_PI;
 
+    if (!area_known) continue;
     if (o.area_surface == AreaSurface::kQuadric) {
       // Area: a quadric fitted to the leaf's points; each pixel of the mask, with depth or
       // without, is the patch its ray cuts from that surface: the fronto-parallel footprint
@@ -1014,7 +1033,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
       float zmin = 1e9f, zmax = 0;
       for (int i : mem)
         if (f.z[i] > 0) pts.emplace_back(f.x[i], f.y[i], f.z[i]), zmin = std::min(zmin, f.z[i]), zmax = std::max(zmax, f.z[i]);
-      const Surface sf = FitSurface(pts, true);
+      const Surface sf = FitSurface(pts, true, o.area_robust_passes);
       double area = 0;
       for (int i : mem) {
         const Eigen::Vector3d d = ray(i % w + 0.5, i / w + 0.5);

@@ -215,7 +215,7 @@ int LeavesMain(int argc, char** argv) {
         WritePng(run.Output(source.id + ".overlay.png"), Overlay(frame, r));
         WritePng(run.Output(source.id + ".vegetation.png"), r.vegetation);
         for (const auto& L : r.leaves)
-          csv << scan_id << ',' << source.id << ',' << L.id << ',' << (L.points >= 3 ? Fmt(L.area_cm2, 2) : "") << ','
+          csv << scan_id << ',' << source.id << ',' << L.id << ',' << (L.points >= 3 && std::isfinite(L.area_cm2) ? Fmt(L.area_cm2, 2) : "") << ','
               << (L.points >= 3 ? Fmt(L.angle_deg, 1) : "") << ',' << Fmt(L.u_px, 1) << ',' << Fmt(L.v_px, 1) << ',' << L.points << ','
               << (L.occluded ? 1 : 0) << '\n';
         spdlog::info("{}: {} leaves from {} centres of divergence in {:.1f} ms (mean shift {:.1f}, vegetation {:.1f}, GVF {:.1f}, CoD {:.1f}, snakes {:.1f}, measures {:.1f})",

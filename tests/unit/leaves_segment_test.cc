@@ -165,6 +165,29 @@ TEST(LeavesNormalSplit, TouchingLeavesAtOneDepthAreSplitAtTheCrease) {
   }
 }
 
+// A green patch with depth on a 5 x 5 block only (a leaf seen almost edge-on): a leaf of 25
+// points, too few for area.min_points (30), so its area is unknown (NaN, empty in leaves.csv);
+// with area.min_points 3 it gets one.
+TEST(LeavesMeasure, TooFewDepthPointsLeaveTheAreaUnknown) {
+  LeafFrame f = Blank(2.0f);
+  for (int r = 200; r < 240; ++r)
+    for (int c = 300; c < 312; ++c) {
+      const size_t i = r * 640 + c;
+      f.z[i] = f.x[i] = f.y[i] = std::nanf("");
+      f.red[i] = 40, f.green[i] = 120, f.blue[i] = 30;
+      if (r >= 215 && r < 220 && c >= 303 && c < 308) f.z[i] = 1.0f, f.x[i] = float((c + 0.5 - kCx) / kF), f.y[i] = float((r + 0.5 - kCy) / kF);
+    }
+  const LeafResult r = SegmentLeaves(f, LeavesOptions{});
+  ASSERT_EQ(r.leaves.size(), 1u);
+  EXPECT_EQ(r.leaves[0].points, 25);
+  EXPECT_TRUE(std::isnan(r.leaves[0].area_cm2));
+  LeavesOptions few;
+  few.area_min_points = 3;
+  const LeafResult r3 = SegmentLeaves(f, few);
+  ASSERT_EQ(r3.leaves.size(), 1u);
+  EXPECT_TRUE(std::isfinite(r3.leaves[0].area_cm2));
+}
+
 TEST(LeavesMeasure, AllInvalidDepthIsAnInputError) {
   LeafFrame f = Blank(std::nanf(""));
   EXPECT_THROW(SegmentLeaves(f, LeavesOptions{}), InputError);

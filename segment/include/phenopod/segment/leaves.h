@@ -79,7 +79,9 @@ struct LeavesOptions {
   int min_leaf_px = 60;            // smaller leaves are dropped (the paper ignored small leaves)
   AreaSurface area_surface = AreaSurface::kQuadric;  // leaf surface the area integrates: fitted quadric, or the smoothed depth mesh
   double smooth_sigma_px = 2.0;    // depth smoothing inside a leaf before triangulation (area.surface mesh)
-  double area_max_stretch = 2.0;   // a pixel's patch at most this times its fronto-parallel footprint (the Kinect: no return beyond 60 deg)
+  double area_max_stretch = 1.75;  // a pixel's patch at most this times its fronto-parallel footprint (the Kinect: no return beyond 60 deg)
+  int area_min_points = 30;        // leaves with fewer depth points get no area (edge-on: the surface is a guess)
+  int area_robust_passes = 3;      // outlier-rejecting refits of the quadric (> 1: the PCA frame is redone each time)
   double camera_pitch_deg = 30;    // camera looks this far down with no roll (angles to vertical)
 
   void Declare(OptionSet& s);
