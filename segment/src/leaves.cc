@@ -651,24 +651,28 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
   auto fill_unowned = [&] {
     int* own = owner.ptr<int>(0);
     const float step = static_cast<float>(o.fill_depth_m);
-    thread_local std::vector<int> next;  // kept across frames: fresh pages cost more than the pass
-    for (int ring = 0; ring < o.fill_px; ++ring) {
-      next.assign(own, own + n);
-      bool changed = false;
-      for (int r = 1; r + 1 < h; ++r)
-        for (int c = 1; c + 1 < w; ++c) {
-          const size_t i = static_cast<size_t>(r) * w + c;
-          if (own[i] >= 0 || !veg[i] || depthless[i]) continue;
-          for (size_t j : {i - 1, i + 1, i - w, i + w}) {
-            if (own[j] < 0) continue;
-            if (f.z[i] > 0 && f.z[j] > 0 && std::abs(f.z[i] - f.z[j]) > step) continue;
-            next[i] = own[j];
-            changed = true;
-            break;
-          }
+    // The candidates (unclaimed vegetation, off the frame border) are listed once and each ring
+    // walks only them; every ring reads the owners of the ring before, as a full-frame copy per
+    // ring did (same result), at a fraction of its cost (runs twice a frame with the refill).
+    thread_local std::vector<int> todo, taken;  // kept across frames: fresh pages cost more than the pass
+    todo.clear();
+    for (int r = 1; r + 1 < h; ++r)
+      for (int c = 1; c + 1 < w; ++c) {
+        const int i = r * w + c;
+        if (own[i] < 0 && veg[i] && !depthless[i]) todo.push_back(i);
+      }
+    for (int ring = 0; ring < o.fill_px && !todo.empty(); ++ring) {
+      taken.clear();
+      for (const int i : todo)
+        for (int j : {i - 1, i + 1, i - w, i + w}) {
+          if (own[j] < 0) continue;
+          if (f.z[i] > 0 && f.z[j] > 0 && std::abs(f.z[i] - f.z[j]) > step) continue;
+          taken.push_back(i), taken.push_back(own[j]);
+          break;
         }
-      std::copy(next.begin(), next.end(), own);
-      if (!changed) break;
+      if (taken.empty()) break;
+      for (size_t k = 0; k < taken.size(); k += 2) own[taken[k]] = taken[k + 1];
+      todo.erase(std::remove_if(todo.begin(), todo.end(), [&](int i) { return own[i] >= 0; }), todo.end());
     }
   };
   fill_unowned();
