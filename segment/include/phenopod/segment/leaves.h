@@ -58,12 +58,20 @@ struct LeavesOptions {
   double snake_alpha = 0.15;       // elasticity
   double snake_init_radius_px = 2.5;
   double snake_gvf_gain = 4.0;     // GVF magnitude 1/gain moves a point one pixel per step
-  double snake_balloon = 0.35;     // outward pressure, px per step
-  int fill_px = 4;                 // unclaimed vegetation goes to the adjacent leaf, this many pixel rings
+  double snake_balloon = 0.5;      // outward pressure, px per step
+  int fill_px = 8;                 // unclaimed vegetation goes to the adjacent leaf, this many pixel rings
   double fill_depth_m = 0.01;      // across depth steps no larger than this
+  bool refill_small = true;        // leaves under min_leaf_px after split and merge go back to the fill (beyond the paper)
   double merge_iou = 0.5;          // contours of one leaf converging on each other are merged
   bool split_depth_steps = true;   // a leaf whose depth falls apart into parts across steps is split into them
   double split_step_m = 0.015;     // ... a step between 4-neighbours larger than this
+  int split_min_part_px = 15;      // ... when two or more parts have at least this many depth pixels each
+  bool split_normals = true;       // a leaf whose normals fall into two orientations that one quadric cannot follow is split
+  int split_normal_min_px = 300;   // ... leaves with at least this many pixels are tested
+  int split_normal_step_px = 2;    // ... normals from central differences this far apart
+  double split_normal_min_angle_deg = 25;  // ... the two parts' mean normals differ by at least this
+  double split_normal_min_part = 0.1;      // ... each part holds at least this fraction of the leaf's normal pixels
+  double split_normal_min_ratio = 1.1;     // ... and one quadric over both fits this many times worse than the worse part
   bool merge_surfaces = true;      // adjacent leaves whose points one quadric fits as well as each alone are one leaf
   double merge_max_rms_m = 0.0045; // ... when that joint fit's RMS residual is at most this
   double merge_max_ratio = 1.05;   // ... and at most this times the worse of the two fits alone
@@ -71,7 +79,9 @@ struct LeavesOptions {
   int min_leaf_px = 60;            // smaller leaves are dropped (the paper ignored small leaves)
   AreaSurface area_surface = AreaSurface::kQuadric;  // leaf surface the area integrates: fitted quadric, or the smoothed depth mesh
   double smooth_sigma_px = 2.0;    // depth smoothing inside a leaf before triangulation (area.surface mesh)
-  double area_max_stretch = 2.0;   // a pixel's patch at most this times its fronto-parallel footprint (the Kinect: no return beyond 60 deg)
+  double area_max_stretch = 1.75;  // a pixel's patch at most this times its fronto-parallel footprint (the Kinect: no return beyond 60 deg)
+  int area_min_points = 30;        // leaves with fewer depth points get no area (edge-on: the surface is a guess)
+  int area_robust_passes = 3;      // outlier-rejecting refits of the quadric (> 1: the PCA frame is redone each time)
   double camera_pitch_deg = 30;    // camera looks this far down with no roll (angles to vertical)
 
   void Declare(OptionSet& s);
