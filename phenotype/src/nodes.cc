@@ -13,11 +13,16 @@
 // stem becomes a false node (2 -> 4 false of 182 on 20 held-out plants). Requiring the nearest
 // stem point to lie on the main stem's shell removed half of those but lost true nodes end to
 // end (84 % -> 80 %), since the junction's stem-labelled remains lie outside the shell.
+#include <pcl/kdtree/kdtree_flann.h>
+#include <pcl/point_types.h>
+
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
 
 #include "phenopod/core/labels.h"
+#include "phenopod/core/logging.h"
+#include "pcl_cloud.h"
 #include "phenopod/phenotype/method.h"
 
 namespace phenopod {
@@ -100,10 +105,14 @@ namespace {
 
 // Leaf points whose foot lies on the stem's extent and whose distance from the centre line is
 // within `limit(r)`.
+// `subset`: only these points (all leaf points when null).
 template <typename Limit>
-std::vector<Junction> Junctions(const StemModel& stem, const PlantPoints& pts, double margin, Limit limit) {
+std::vector<Junction> Junctions(const StemModel& stem, const PlantPoints& pts, double margin, Limit limit,
+                                const std::vector<size_t>* subset = nullptr) {
   std::vector<Junction> js;
-  for (size_t i = 0; i < pts.position.size(); ++i) {
+  const size_t count = subset ? subset->size() : pts.position.size();
+  for (size_t k = 0; k < count; ++k) {
+    const size_t i = subset ? (*subset)[k] : k;
     if (pts.label[i] != LabelValue(Label::kLeaf)) continue;
     const auto proj = stem.Project(pts.position[i], margin);
     if (!proj) continue;
@@ -189,6 +198,41 @@ double ExtrapolatedHeight(const std::vector<Junction>& group, const PlantPoints&
   return std::clamp(z, zmin - reach, zmax + reach);
 }
 
+// Connected patches of the points `ids` over a graph of k nearest neighbours up to `edge` apart;
+// each patch as indices into `ids`.
+std::vector<std::vector<size_t>> Patches(const PlantPoints& pts, const std::vector<size_t>& ids, int k_neighbours, double edge) {
+  std::vector<std::vector<size_t>> patches;
+  if (ids.empty()) return patches;
+  const pcl::PointCloud<pcl::PointXYZ>::Ptr cloud = ToPclCloud(pts.position, ids);
+  pcl::KdTreeFLANN<pcl::PointXYZ> tree;
+  tree.setInputCloud(cloud);
+  const int k = std::min<int>(k_neighbours + 1, static_cast<int>(ids.size()));
+  const float max2 = static_cast<float>(edge * edge);
+  std::vector<int> component(ids.size(), -1), nb(static_cast<size_t>(k));
+  std::vector<float> d2(static_cast<size_t>(k));
+  for (size_t s = 0; s < ids.size(); ++s) {
+    if (component[s] >= 0) continue;
+    const int c = static_cast<int>(patches.size());
+    patches.emplace_back();
+    std::vector<size_t> stack{s};
+    component[s] = c;
+    while (!stack.empty()) {
+      const size_t i = stack.back();
+      stack.pop_back();
+      patches.back().push_back(i);
+      const int found = tree.nearestKSearch((*cloud)[i], k, nb, d2);
+      for (int j = 0; j < found; ++j) {
+        const size_t nj = static_cast<size_t>(nb[static_cast<size_t>(j)]);
+        if (d2[static_cast<size_t>(j)] <= max2 && component[nj] < 0) {
+          component[nj] = c;
+          stack.push_back(nj);
+        }
+      }
+    }
+  }
+  return patches;
+}
+
 }  // namespace
 
 std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const PhenotypeOptions& o) {
@@ -199,9 +243,10 @@ std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const
   const auto shell = [&](double r) { return std::max((1 + o.node_radius_expansion) * r, r + o.node_min_shell_m); };
   const auto clusters = ClusterAlongAxis(Junctions(stem, pts, margin, shell), o.node_gap_m);
   struct Blade {
-    double z0, z1, angle;
+    double z0, z1, angle, node_z;
   };
   std::vector<Blade> shell_blades;
+  std::vector<bool> shell_seed(pts.position.size(), false);
   for (const auto& cluster : clusters) {
     if (static_cast<int>(cluster.size()) < o.node_min_points) continue;
     Node node;
@@ -216,12 +261,15 @@ std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const
     Frame(stem.TangentAt(node.z), &e1, &e2);
     for (const auto& group : SplitByAngle(cluster, o)) {
       node.leaves.push_back(BladeOf(group, e1, e2));
-      shell_blades.push_back({group.front().z, group.back().z, MeanAngle(group)});
+      shell_blades.push_back({group.front().z, group.back().z, MeanAngle(group), node.z});
+      for (const auto& j : group) shell_seed[j.point] = true;
       for (const auto& j : group) {
         shell_blades.back().z0 = std::min(shell_blades.back().z0, j.z);
         shell_blades.back().z1 = std::max(shell_blades.back().z1, j.z);
       }
     }
+    for (const auto& l : node.leaves)
+      spdlog::debug("shell node z {:.4f}: blade of {} junction points", node.z, l.seeds.size());
     if (!node.leaves.empty()) nodes.push_back(node);
   }
 
@@ -232,7 +280,24 @@ std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const
     // reaches within the base's height range (widened by the reach: a blade base climbs or drops
     // by up to about the reach before the shell would have caught it).
     const double separation = o.node_leaf_separation_deg * kPi / 180.0;
-    for (const auto& cluster : ClusterAlongAxis(js, o.node_gap_m)) {
+    // Base groups: connected patches of the reach points (edges up to nodes.reach_edge_m), not
+    // clusters along the axis. A steep blade climbs up to 10 cm within the reach, so along the
+    // axis the bases of phytomers i and i+2 (same side) chain into one cluster that the shell
+    // blade of i explains, and the blades between them break the angular split; as surfaces
+    // they stay apart.
+    std::vector<std::vector<Junction>> clusters;
+    if (o.node_reach_edge_m > 0) {
+      std::vector<size_t> ids;
+      for (const auto& j : js) ids.push_back(j.point);
+      for (const auto& patch : Patches(pts, ids, o.leaf_k_neighbours, o.node_reach_edge_m)) {
+        if (static_cast<int>(patch.size()) < o.node_reach_min_points) continue;
+        clusters.emplace_back();
+        for (size_t i : patch) clusters.back().push_back(js[i]);
+      }
+    } else {
+      clusters = ClusterAlongAxis(js, o.node_gap_m);
+    }
+    for (const auto& cluster : clusters) {
       if (static_cast<int>(cluster.size()) < o.node_min_points) continue;
       for (const auto& group : SplitByAngle(cluster, o)) {
         double z0 = 1e30, z1 = -1e30;
@@ -242,11 +307,29 @@ std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const
         }
         const double angle = MeanAngle(group);
         bool explained = false;
-        for (const auto& b : shell_blades)
-          if (b.z1 >= z0 - o.node_reach_m && b.z0 <= z1 + o.node_reach_m && AngleBetween(b.angle, angle) < separation) explained = true;
-        if (explained) continue;
+        double z = 0;
+        if (o.node_reach_edge_m > 0) {
+          // A patch is one blade's surface: the shell explains it when it holds that blade's
+          // junction points, or when a shell node sits at the height it extrapolates to (within
+          // half the reach on the same side, a fragment of that blade; within the node gap on any
+          // side, since the shell's blade direction at a sparse junction can be off).
+          for (const auto& j : group)
+            if (shell_seed[j.point]) explained = true;
+          z = ExtrapolatedHeight(group, pts, stem, o.node_reach_m);
+          for (const auto& b : shell_blades)
+            if ((std::abs(b.node_z - z) < 0.5 * o.node_reach_m && AngleBetween(b.angle, angle) < separation) ||
+                std::abs(b.node_z - z) < o.node_gap_m)
+              explained = true;
+        } else {
+          for (const auto& b : shell_blades)
+            if (b.z1 >= z0 - o.node_reach_m && b.z0 <= z1 + o.node_reach_m && AngleBetween(b.angle, angle) < separation) explained = true;
+          z = ExtrapolatedHeight(group, pts, stem, o.node_reach_m);
+        }
+        spdlog::debug("reach group z {:.4f}..{:.4f} angle {:.0f} deg, {} points{}", z0, z1, angle * 180 / kPi, group.size(),
+                      explained ? ", explained by a shell blade" : "");
+        if (explained || z < stem.base_z) continue;  // below the stem base: a drooping strip, not a collar
         Node node;
-        node.z = ExtrapolatedHeight(group, pts, stem, o.node_reach_m);
+        node.z = z;
         node.position = stem.CentreAt(node.z);
         node.junction_points = static_cast<int>(group.size());
         node.extrapolated = true;
@@ -259,6 +342,98 @@ std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const
     std::sort(nodes.begin(), nodes.end(), [](const Node& a, const Node& b) { return a.z < b.z; });
   }
   return nodes;
+}
+
+// Second pass, after region growing (our addition): a blade that no region reached — its
+// collar hidden and its base outside the shell, or its base within the reach but joined to a
+// lower blade's base patch on the same side — is a connected patch of unreached leaf points.
+// When the patch is a blade (at least nodes.unreached_min_points points, reaching beyond
+// nodes.reach_m) whose base lies within the reach of the stem, that base gives an extrapolated
+// node. When a node already sits at that height (within the node gap on any side: a sparse
+// shell junction's blade direction can be off; within half the reach on the same side: a
+// fragment of that node's blade) the base's points seed that node's blade instead.
+int AddNodesForUnreachedBlades(const StemModel& stem, std::vector<Node>& nodes, const LeafRegions& regions,
+                               const PlantPoints& pts, const PhenotypeOptions& o) {
+  if (stem.empty() || o.node_reach_m <= 0 || o.node_unreached_min_points <= 0) return 0;
+  std::vector<size_t> unreached;
+  for (size_t i = 0; i < pts.position.size(); ++i)
+    if (pts.label[i] == LabelValue(Label::kLeaf) && regions.region[i] < 0 && !regions.whorl[i]) unreached.push_back(i);
+  if (static_cast<int>(unreached.size()) < o.node_unreached_min_points) return 0;
+  std::vector<std::vector<size_t>> patches = Patches(pts, unreached, o.leaf_k_neighbours, o.leaf_max_edge_m);
+  for (auto& patch : patches)
+    for (size_t& i : patch) i = unreached[i];
+
+  struct Side {
+    double z, angle;
+    size_t node, leaf;
+  };
+  std::vector<Side> sides;
+  for (size_t n = 0; n < nodes.size(); ++n) {
+    Eigen::Vector3d e1, e2;
+    Frame(stem.TangentAt(nodes[n].z), &e1, &e2);
+    for (size_t l = 0; l < nodes[n].leaves.size(); ++l) {
+      const Eigen::Vector3d& d = nodes[n].leaves[l].direction;
+      const double a = std::atan2(d.dot(e2), d.dot(e1));
+      sides.push_back({nodes[n].z, a < 0 ? a + 2 * kPi : a, n, l});
+    }
+  }
+  const double margin = std::max(1.5 * stem.radius.back(), 2 * o.node_min_shell_m) + o.node_reach_m;
+  const double separation = o.node_leaf_separation_deg * kPi / 180.0;
+  const auto reach = [&](double r) { return r + o.node_reach_m; };
+  std::vector<Node> added;
+  int changes = 0;
+  for (const auto& patch : patches) {
+    if (static_cast<int>(patch.size()) < o.node_unreached_min_points) continue;
+    // A blade leaves the reach: some of it lies beyond it (a stray patch on the stem does not).
+    bool leaves_reach = false;
+    for (size_t i : patch) {
+      const auto proj = stem.Project(pts.position[i], margin);
+      if (!proj || proj->first > stem.RadiusAt(proj->second) + o.node_reach_m) {
+        leaves_reach = true;
+        break;
+      }
+    }
+    if (!leaves_reach) continue;
+    const auto base = Junctions(stem, pts, margin, reach, &patch);
+    if (static_cast<int>(base.size()) < o.node_min_points) continue;
+    // The patch is one blade; a second angular group within the reach is a stray part of it.
+    std::vector<Junction> group;
+    for (const auto& g : SplitByAngle(base, o))
+      if (g.size() > group.size()) group = g;
+    if (static_cast<int>(group.size()) < o.node_min_points) continue;
+    const double z = ExtrapolatedHeight(group, pts, stem, o.node_reach_m);
+    const double angle = MeanAngle(group);
+    const Side* owner = nullptr;
+    bool explained = false;
+    for (const auto& s : sides) {
+      const double dz = std::abs(s.z - z);
+      const bool same_side = AngleBetween(s.angle, angle) < separation;
+      if (dz < o.node_reach_m && same_side) explained = true;
+      if ((dz < o.node_gap_m || (dz < 0.5 * o.node_reach_m && same_side)) && (!owner || dz < std::abs(owner->z - z))) owner = &s;
+    }
+    spdlog::debug("unreached patch of {} points, base {} points at z {:.4f}, angle {:.0f} deg{}", patch.size(), group.size(), z,
+                  angle * 180 / kPi, owner ? ", seeds the node there" : explained ? ", explained by a node's blade" : "");
+    if (owner) {
+      for (const auto& j : group) nodes[owner->node].leaves[owner->leaf].seeds.push_back(j.point);
+      ++changes;
+      continue;
+    }
+    if (explained || z < stem.base_z) continue;
+    Node node;
+    node.z = z;
+    node.position = stem.CentreAt(z);
+    node.junction_points = static_cast<int>(group.size());
+    node.extrapolated = true;
+    Eigen::Vector3d e1, e2;
+    Frame(stem.TangentAt(z), &e1, &e2);
+    node.leaves.push_back(BladeOf(group, e1, e2));
+    sides.push_back({z, angle, nodes.size() + added.size(), 0});
+    added.push_back(node);
+  }
+  changes += static_cast<int>(added.size());
+  for (auto& n : added) nodes.push_back(std::move(n));
+  std::stable_sort(nodes.begin(), nodes.end(), [](const Node& a, const Node& b) { return a.z < b.z; });
+  return changes;
 }
 
 }  // namespace phenopod

@@ -85,6 +85,7 @@ PlantResult MeasurePlant(const PlantPoints& pts, const PhenotypeOptions& options
   o.node_min_shell_m = std::max(o.node_min_shell_m, 2.5 * r.spacing_m);
   o.leaf_max_edge_m = std::max(o.leaf_max_edge_m, 4.0 * r.spacing_m);
   o.node_gap_m = std::max(o.node_gap_m, 2.0 * r.spacing_m);
+  if (o.node_reach_edge_m > 0) o.node_reach_edge_m = std::max(o.node_reach_edge_m, 2.5 * r.spacing_m);
   lap("spacing");
   try {
     r.stem = FitStem(pts, o, source);
@@ -102,6 +103,7 @@ PlantResult MeasurePlant(const PlantPoints& pts, const PhenotypeOptions& options
   r.nodes = FindNodes(r.stem, pts, o);
   lap("nodes");
   r.regions = GrowLeaves(r.stem, r.nodes, pts, o);
+  if (AddNodesForUnreachedBlades(r.stem, r.nodes, r.regions, pts, o) > 0) r.regions = GrowLeaves(r.stem, r.nodes, pts, o);
   lap("leaves");
   r.node_count = static_cast<int>(r.nodes.size());
   if (r.nodes.empty()) r.warnings.push_back("no nodes: no leaf points meet the stem cylinder");

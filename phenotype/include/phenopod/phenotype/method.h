@@ -100,6 +100,14 @@ struct Node {
 // Leaf points inside the expanded cylinders, clustered along the axis, then around it.
 std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& points, const PhenotypeOptions& options);
 
+struct LeafRegions;
+// Blades no region reached: connected patches of unreached leaf points (nodes.unreached_min_points
+// or more) that leave the stem within nodes.reach_m. Each gives an extrapolated node, or seeds the
+// node already at its height. Returns the number of nodes added or seeded; MeasurePlant grows the
+// regions again when it is not 0.
+int AddNodesForUnreachedBlades(const StemModel& stem, std::vector<Node>& nodes, const LeafRegions& regions,
+                               const PlantPoints& points, const PhenotypeOptions& options);
+
 // Region growing from every node's seeds at once (Algorithm 1 with geodesic competition).
 struct LeafRegions {
   std::vector<int> region;         // per point: index into the flattened node leaves, or -1

@@ -34,6 +34,9 @@ struct PhenotypeOptions {
   int node_min_points = 3;                 // junction points a node needs
   double node_reach_m = 0.03;              // a blade base this far from the stem surface, unexplained by the shell, gives a node (0: off)
   double node_leaf_separation_deg = 60;    // angular gap around the axis that splits two leaves at one node
+  double node_reach_edge_m = 0.005;        // reach points closer than this are one blade base (0: cluster along the axis)
+  int node_reach_min_points = 30;          // a blade base within the reach needs this many points
+  int node_unreached_min_points = 200;     // an unreached leaf patch this large that leaves the stem within the reach gives a node (0: off)
   // leaves: region growing (Algorithm 1) over a k-nearest-neighbour graph
   int leaf_k_neighbours = 12;
   double leaf_max_edge_m = 0.015;          // neighbours further than this are not adjacent
@@ -70,6 +73,14 @@ struct PhenotypeOptions {
           InRange(0.0, 0.1));
     s.Add("nodes.leaf_separation_deg", &node_leaf_separation_deg,
           "angular gap around the axis that splits two leaves at one node", InRange(10.0, 180.0));
+    s.Add("nodes.reach_edge_m", &node_reach_edge_m,
+          "leaf points within nodes.reach_m closer than this belong to one blade base (0: cluster along the axis instead)",
+          InRange(0.0, 0.05));
+    s.Add("nodes.reach_min_points", &node_reach_min_points, "points a blade base within nodes.reach_m needs to give a node",
+          AtLeast(1));
+    s.Add("nodes.unreached_min_points", &node_unreached_min_points,
+          "a patch of leaf points no region reached, this large and leaving the stem within nodes.reach_m, gives an extrapolated node (0: off)",
+          AtLeast(0));
     s.Add("leaves.k_neighbours", &leaf_k_neighbours, "neighbours of a point in the region-growing graph", AtLeast(3));
     s.Add("leaves.max_edge_m", &leaf_max_edge_m, "neighbours further apart than this are not adjacent", GreaterThan(0.0));
     s.Add("leaves.normal_angle_deg", &leaf_normal_angle_deg, "a neighbour joins a leaf when the normals differ by less", InRange(1.0, 90.0));
