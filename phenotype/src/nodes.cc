@@ -297,9 +297,29 @@ std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const
     } else {
       clusters = ClusterAlongAxis(js, o.node_gap_m);
     }
+    // One patch can still hold two bases on the same side: a steep blade i passes the base of
+    // blade i+2 and touches it. Near the stem (within a third of the reach) their points are
+    // centimetres apart along the axis; each such inner cluster is a base of its own.
+    std::vector<std::vector<Junction>> groups;
     for (const auto& cluster : clusters) {
       if (static_cast<int>(cluster.size()) < o.node_min_points) continue;
       for (const auto& group : SplitByAngle(cluster, o)) {
+        std::vector<Junction> inner;
+        if (o.node_reach_edge_m > 0)
+          for (const auto& j : group)
+            if ((pts.position[j.point] - stem.CentreAt(j.z)).norm() < stem.RadiusAt(j.z) + o.node_reach_m / 3) inner.push_back(j);
+        std::vector<std::vector<Junction>> bases;
+        for (auto& c : ClusterAlongAxis(inner, std::max(o.node_gap_m, o.node_reach_m / 3)))
+          if (static_cast<int>(c.size()) >= o.node_min_points) bases.push_back(std::move(c));
+        if (bases.size() < 2) {
+          groups.push_back(group);
+        } else {
+          for (auto& b : bases) groups.push_back(std::move(b));
+        }
+      }
+    }
+    {
+      for (const auto& group : groups) {
         double z0 = 1e30, z1 = -1e30;
         for (const auto& j : group) {
           z0 = std::min(z0, j.z);

@@ -88,7 +88,16 @@ void RunPhenotype(const PhenotypeRequest& request) {
   if (!have_normals) EstimateNormalsAndCurvature(pts, request.options.normal_k, false);
   const LeafSmoothing smoothing = SmoothLeafSurface(pts, request.options);
   if (have_normals || smoothing.moved > 0) EstimateNormalsAndCurvature(pts, request.options.normal_k, true);
-  const PlantResult result = MeasurePlant(pts, request.options, labels_path.string());
+  // The occluded-collar refinements (blade bases as patches, nodes for unreached blades) are for
+  // reconstructions, told by their leaf noise: on clean clouds the collars are in view, and
+  // there they only turn a tiller's blade that passes the main stem into a false node (ground
+  // truth labels, 12 plants: 0 -> 3 false nodes, leaf count exact 12 -> 10).
+  PhenotypeOptions options = request.options;
+  if (smoothing.noise_m < options.node_occluded_min_noise_m) {
+    options.node_reach_edge_m = 0;
+    options.node_unreached_min_points = 0;
+  }
+  const PlantResult result = MeasurePlant(pts, options, labels_path.string());
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   for (const auto& w : result.warnings) spdlog::warn("{}", w);
 
