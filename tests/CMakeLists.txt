@@ -130,6 +130,7 @@ phenopod_add_test(phenotype_tests
   SOURCES
     unit/phenotype_stem_test.cc
     unit/phenotype_leaf_test.cc
+    unit/phenotype_nodes_test.cc
     unit/phenotype_tables_test.cc
   DEPENDS phenopod_phenotype)
 
