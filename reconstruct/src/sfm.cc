@@ -26,6 +26,13 @@ namespace fs = std::filesystem;
 
 void SfmOptions::Declare(OptionSet& s) {
   s.Add("pod.sfm.max_features", &max_features, "SIFT features per image", InRange(100, 65536));
+  s.Add("pod.sfm.sift_max_image_size", &sift_max_image_size,
+        "calibrated rigs: SIFT runs on the image downscaled to this longest side in pixels (keypoints are rescaled to "
+        "full resolution); the uncalibrated mapper keeps COLMAP's 3200",
+        InRange(100, 100000));
+  s.Add("pod.sfm.sift_first_octave", &sift_first_octave, "calibrated rigs: COLMAP's first SIFT octave, -1 upsamples the image 2x first, 0 does not; the uncalibrated mapper keeps -1",
+        InRange(-1, 3));
+  s.Add("pod.sfm.max_num_matches", &max_num_matches, "COLMAP's cap on SIFT matches per image pair", InRange(100, 1000000));
   s.AddChoice("pod.sfm.cross_height", &cross_height,
               {{"same_camera", CrossHeightPairs::kSameCamera}, {"all", CrossHeightPairs::kAll}},
               "pairs across neighbouring heights: same_camera = each camera with itself; all = every camera pair");
@@ -237,8 +244,14 @@ struct FeatureGroup {
 
 // SIFT for every group (one feature_extractor run each, single_camera), then the image and
 // camera ids and keypoint counts COLMAP assigned, read back from its database.
+// `calibrated`: the poses are known and SIFT only feeds point_triangulator (sparse points for the
+// source-view overlap gate and the typical depth), so the image may be downscaled and not
+// upsampled (sift_max_image_size, sift_first_octave; measured in docs/reconstruct-pod.md). The
+// uncalibrated mapper needs every feature it can get to register and scale the images, so it
+// keeps COLMAP's defaults.
 void ExtractFeatures(const std::vector<FeatureGroup>& groups, const fs::path& image_root, const fs::path& work,
-                     const std::string& colmap, const SfmOptions& o, SfmResult* result, std::map<std::string, int>* camera_of) {
+                     const std::string& colmap, const SfmOptions& o, bool calibrated, SfmResult* result,
+                     std::map<std::string, int>* camera_of) {
   const fs::path db = work / "database.db";
   const fs::path log = work / "colmap.log";
   const auto t = std::chrono::steady_clock::now();
@@ -254,7 +267,9 @@ void ExtractFeatures(const std::vector<FeatureGroup>& groups, const fs::path& im
                                      CameraModelName(group.model ? *group.model : group.camera->model),
                                      "--ImageReader.single_camera", "1",
                                      "--SiftExtraction.use_gpu", "0", "--SiftExtraction.num_threads", std::to_string(o.threads),
-                                     "--SiftExtraction.max_num_features", std::to_string(o.max_features)};
+                                     "--SiftExtraction.max_num_features", std::to_string(o.max_features),
+                                     "--SiftExtraction.max_image_size", std::to_string(calibrated ? o.sift_max_image_size : 3200),
+                                     "--SiftExtraction.first_octave", std::to_string(calibrated ? o.sift_first_octave : -1)};
     if (group.camera->params && !group.model) {
       argv.push_back("--ImageReader.camera_params");
       argv.push_back(ParamsText(*group.camera->params));
@@ -308,7 +323,8 @@ void MatchNeighbouringHeights(const Scan& scan, const fs::path& work, const std:
   const auto t = std::chrono::steady_clock::now();
   if (!pairs.empty())
     RunLoggedCommand({colmap, "matches_importer", "--database_path", db.string(), "--match_list_path", pair_list.string(),
-                      "--match_type", "pairs", "--SiftMatching.use_gpu", "0", "--SiftMatching.num_threads", std::to_string(o.threads)},
+                      "--match_type", "pairs", "--SiftMatching.use_gpu", "0", "--SiftMatching.num_threads", std::to_string(o.threads),
+                      "--SiftMatching.max_num_matches", std::to_string(o.max_num_matches)},
                      log);
   result->seconds["matching"] = Since(t);
   {
@@ -446,7 +462,7 @@ SfmResult CalibratedSfm(const Scan& scan, const fs::path& image_root, const fs::
   std::vector<FeatureGroup> group_list;
   for (const auto& [key, g] : groups) group_list.push_back(g);
   std::map<std::string, int> camera_of;
-  ExtractFeatures(group_list, image_root, work, colmap, o, &result, &camera_of);
+  ExtractFeatures(group_list, image_root, work, colmap, o, /*calibrated=*/true, &result, &camera_of);
   MatchNeighbouringHeights(scan, work, colmap, o, &result);
 
   // The known-pose model, with the database's ids.
@@ -552,7 +568,7 @@ SfmResult UncalibratedSfm(const Scan& scan, const fs::path& image_root, const fs
   if (!all_params)
     for (auto& g : groups) g.model = o.mapper_camera_model;
   std::map<std::string, int> camera_of;
-  ExtractFeatures(groups, image_root, work, colmap, o, &result, &camera_of);
+  ExtractFeatures(groups, image_root, work, colmap, o, /*calibrated=*/false, &result, &camera_of);
   MatchNeighbouringHeights(scan, work, colmap, o, &result);
 
   // The incremental mapper; with the rig's params everywhere the intrinsics stay as given.

@@ -40,6 +40,13 @@ struct SfmOptions {
   static constexpr const char* kSection = "reconstruct";  // keys under reconstruct.pod.sfm
 
   int max_features = 4096;            // SIFT features per image
+  // Calibrated rigs only (the uncalibrated mapper keeps COLMAP's 3200 and -1): SIFT runs on the
+  // image downscaled to this longest side (COLMAP rescales the keypoints to full resolution);
+  // 3200 is COLMAP's default, no downscaling at the pod's resolutions.
+  int sift_max_image_size = 3200;
+  // Calibrated rigs only: COLMAP's first SIFT octave, -1 upsamples the image 2x first, 0 does not.
+  int sift_first_octave = -1;
+  int max_num_matches = 32768;        // COLMAP's cap on SIFT matches per image pair
   CrossHeightPairs cross_height = CrossHeightPairs::kSameCamera;
   int min_triangulated = 40;          // an image with fewer triangulated features is unregistered
   bool refine_poses = false;          // dense stage uses the bundle-adjusted poses (else the rig's)
