@@ -42,10 +42,10 @@ struct SfmOptions {
   int max_features = 4096;            // SIFT features per image
   // Calibrated rigs only (the uncalibrated mapper keeps COLMAP's 3200 and -1): SIFT runs on the
   // image downscaled to this longest side (COLMAP rescales the keypoints to full resolution);
-  // 3200 is COLMAP's default, no downscaling at the pod's resolutions.
-  int sift_max_image_size = 3200;
+  // 640 (measured, docs/reconstruct-pod.md): half the side of the field default 1280x960.
+  int sift_max_image_size = 640;
   // Calibrated rigs only: COLMAP's first SIFT octave, -1 upsamples the image 2x first, 0 does not.
-  int sift_first_octave = -1;
+  int sift_first_octave = 0;
   int max_num_matches = 32768;        // COLMAP's cap on SIFT matches per image pair
   CrossHeightPairs cross_height = CrossHeightPairs::kSameCamera;
   int min_triangulated = 40;          // an image with fewer triangulated features is unregistered
