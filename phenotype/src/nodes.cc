@@ -22,6 +22,7 @@
 
 #include "phenopod/core/labels.h"
 #include "phenopod/core/logging.h"
+#include "components.h"
 #include "pcl_cloud.h"
 #include "phenopod/phenotype/method.h"
 
@@ -201,36 +202,19 @@ double ExtrapolatedHeight(const std::vector<Junction>& group, const PlantPoints&
 // Connected patches of the points `ids` over a graph of k nearest neighbours up to `edge` apart;
 // each patch as indices into `ids`.
 std::vector<std::vector<size_t>> Patches(const PlantPoints& pts, const std::vector<size_t>& ids, int k_neighbours, double edge) {
-  std::vector<std::vector<size_t>> patches;
-  if (ids.empty()) return patches;
+  if (ids.empty()) return {};
   const pcl::PointCloud<pcl::PointXYZ>::Ptr cloud = ToPclCloud(pts.position, ids);
   pcl::KdTreeFLANN<pcl::PointXYZ> tree;
   tree.setInputCloud(cloud);
   const int k = std::min<int>(k_neighbours + 1, static_cast<int>(ids.size()));
   const float max2 = static_cast<float>(edge * edge);
-  std::vector<int> component(ids.size(), -1), nb(static_cast<size_t>(k));
+  std::vector<int> nb(static_cast<size_t>(k));
   std::vector<float> d2(static_cast<size_t>(k));
-  for (size_t s = 0; s < ids.size(); ++s) {
-    if (component[s] >= 0) continue;
-    const int c = static_cast<int>(patches.size());
-    patches.emplace_back();
-    std::vector<size_t> stack{s};
-    component[s] = c;
-    while (!stack.empty()) {
-      const size_t i = stack.back();
-      stack.pop_back();
-      patches.back().push_back(i);
-      const int found = tree.nearestKSearch((*cloud)[i], k, nb, d2);
-      for (int j = 0; j < found; ++j) {
-        const size_t nj = static_cast<size_t>(nb[static_cast<size_t>(j)]);
-        if (d2[static_cast<size_t>(j)] <= max2 && component[nj] < 0) {
-          component[nj] = c;
-          stack.push_back(nj);
-        }
-      }
-    }
-  }
-  return patches;
+  return ConnectedComponents(ids.size(), [&](size_t i, std::vector<size_t>* adjacent) {
+    const int found = tree.nearestKSearch((*cloud)[i], k, nb, d2);
+    for (int j = 0; j < found; ++j)
+      if (d2[static_cast<size_t>(j)] <= max2) adjacent->push_back(static_cast<size_t>(nb[static_cast<size_t>(j)]));
+  });
 }
 
 }  // namespace

@@ -10,6 +10,7 @@
 
 #include "phenopod/core/labels.h"
 #include "phenopod/core/logging.h"
+#include "components.h"
 #include "pcl_cloud.h"
 #include "phenopod/phenotype/method.h"
 
@@ -22,32 +23,16 @@ Json Opt(const std::optional<double>& v) { return v ? Json(*v) : Json(nullptr); 
 
 // Connected patches of the given points (graph of neighbours closer than `edge`).
 std::vector<std::vector<size_t>> Components(const std::vector<Eigen::Vector3d>& pts, double edge) {
-  std::vector<std::vector<size_t>> out;
-  if (pts.empty()) return out;
+  if (pts.empty()) return {};
   const pcl::PointCloud<pcl::PointXYZ>::Ptr cloud = ToPclCloud(pts);
   pcl::KdTreeFLANN<pcl::PointXYZ> tree;
   tree.setInputCloud(cloud);
-  std::vector<int> label(pts.size(), -1), ids;
+  std::vector<int> ids;
   std::vector<float> d2;
-  for (size_t s = 0; s < pts.size(); ++s) {
-    if (label[s] >= 0) continue;
-    const int c = static_cast<int>(out.size());
-    out.emplace_back();
-    std::vector<size_t> stack{s};
-    label[s] = c;
-    while (!stack.empty()) {
-      const size_t i = stack.back();
-      stack.pop_back();
-      out.back().push_back(i);
-      tree.radiusSearch((*cloud)[i], edge, ids, d2);
-      for (int j : ids)
-        if (label[static_cast<size_t>(j)] < 0) {
-          label[static_cast<size_t>(j)] = c;
-          stack.push_back(static_cast<size_t>(j));
-        }
-    }
-  }
-  return out;
+  return ConnectedComponents(pts.size(), [&](size_t i, std::vector<size_t>* adjacent) {
+    tree.radiusSearch((*cloud)[i], edge, ids, d2);
+    for (const int j : ids) adjacent->push_back(static_cast<size_t>(j));
+  });
 }
 
 // Median distance to the nearest neighbour over a subsample of the points.

@@ -5,6 +5,7 @@
 // was a greedy snake on image energy and is gone from OpenCV 4), so those are written here.
 #include <Eigen/Eigenvalues>
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <map>
@@ -341,6 +342,24 @@ double RayDepth(const Surface& s, const Eigen::Vector3d& ray, double* cos_incide
   const Eigen::Vector3d normal = Eigen::Vector3d(-ga, -gb, 1).normalized();
   *cos_incidence = std::abs(normal.dot(l.normalized()));
   return t;
+}
+
+// The 4-neighbours of pixel i in a w x h frame; -1 where off the frame.
+inline std::array<int, 4> Adjacent4(int i, int w, int h) {
+  const int x = i % w, y = i / w;
+  return {x > 0 ? i - 1 : -1, x + 1 < w ? i + 1 : -1, y > 0 ? i - w : -1, y + 1 < h ? i + w : -1};
+}
+
+// Breadth-first from the pixels in `queue`, each already given a part (part[i] >= 0), over the
+// unassigned (-1) 4-neighbours within the same leaf (`own`): each pixel joins the part that
+// reaches it first. The depth-step and the normal split hand the pixels between their parts on
+// this way.
+void GrowPartsOverLeaf(const int* own, int w, int h, std::vector<int>& queue, int* part) {
+  for (size_t q = 0; q < queue.size(); ++q) {
+    const int i = queue[q];
+    for (const int j : Adjacent4(i, w, h))
+      if (j >= 0 && own[j] == own[i] && part[j] < 0) part[j] = part[i], queue.push_back(j);
+  }
 }
 
 }  // namespace
@@ -737,11 +756,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     for (const int i : owned)
       if (f.z[i] > 0 && part[uf[i]] >= 0) label[i] = part[uf[i]], queue.push_back(i);
     // Breadth-first from the parts over the rest of their leaf.
-    for (size_t q = 0; q < queue.size(); ++q) {
-      const int i = queue[q], x = i % w, y = i / w;
-      for (int j : {x > 0 ? i - 1 : -1, x + 1 < w ? i + 1 : -1, y > 0 ? i - w : -1, y + 1 < h ? i + w : -1})
-        if (j >= 0 && own[j] == own[i] && label[j] < 0) label[j] = label[i], queue.push_back(j);
-    }
+    GrowPartsOverLeaf(own, w, h, queue, label.data());
     for (const int i : owned)
       if (label[i] >= 0) own[i] = label[i];
   }
@@ -826,11 +841,9 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
         queue.clear();
         queue.push_back(s);
         label[s] = id;
-        for (size_t q = 0; q < queue.size(); ++q) {
-          const int i = queue[q], x = i % w, y = i / w;
-          for (int j : {x > 0 ? i - 1 : -1, x + 1 < w ? i + 1 : -1, y > 0 ? i - w : -1, y + 1 < h ? i + w : -1})
+        for (size_t q = 0; q < queue.size(); ++q)
+          for (const int j : Adjacent4(queue[q], w, h))
             if (j >= 0 && own[j] == g && label[j] < 0 && cluster[j] == cluster[s]) label[j] = id, queue.push_back(j);
-        }
         const int cl = cluster[s];
         if (int(queue.size()) > best_size[cl]) best_size[cl] = int(queue.size()), best[cl] = id;
       }
@@ -856,11 +869,7 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
       for (const int i : mem) cluster[i] = -1;  // reused: the part each pixel goes to
       for (const int i : with_normal)
         if (label[i] == best[0] || label[i] == best[1]) cluster[i] = (label[i] == best[big]) ? g : added, queue.push_back(i);
-      for (size_t q = 0; q < queue.size(); ++q) {
-        const int i = queue[q], x = i % w, y = i / w;
-        for (int j : {x > 0 ? i - 1 : -1, x + 1 < w ? i + 1 : -1, y > 0 ? i - w : -1, y + 1 < h ? i + w : -1})
-          if (j >= 0 && own[j] == g && cluster[j] < 0) cluster[j] = cluster[i], queue.push_back(j);
-      }
+      GrowPartsOverLeaf(own, w, h, queue, cluster.data());  // every queued pixel is still leaf g's
       for (const int i : mem)
         if (cluster[i] >= 0) own[i] = cluster[i];
     }

@@ -47,19 +47,26 @@ TEST(StemWidthLidar, EmptyScanHasNoFit) {
   EXPECT_FALSE(FitRowDistance({-1.5, -1.4}, {0.0, 0.0}, o).has_value());
 }
 
-// A smooth shaded stem of known width on a cluttered background.
-cv::Mat StemWindow(int stem_px, int left) {
+// The window's cluttered background: dark leaf-like ellipses, the same for every call.
+cv::Mat ClutteredWindow() {
   cv::Mat img(480, 192, CV_8U);
   cv::RNG rng(3);
   img.setTo(30);
   for (int i = 0; i < 400; ++i)
     cv::ellipse(img, cv::Point(rng.uniform(0, 192), rng.uniform(0, 480)), cv::Size(rng.uniform(3, 20), rng.uniform(2, 8)),
                 rng.uniform(0.0, 180.0), 0, 360, cv::Scalar(rng.uniform(10, 70)), -1);
-  for (int c = left; c < left + stem_px; ++c) {
-    const double t = (c + 0.5 - left) / stem_px;
-    const int value = static_cast<int>(80 + 120 * std::sqrt(std::max(0.0, 1 - (2 * t - 1) * (2 * t - 1))));
-    img.col(c).setTo(value);
-  }
+  return img;
+}
+
+// A round stem's shading at fraction t of its width: bright on the axis, darker at the edges.
+uchar StemShade(double t) {
+  return static_cast<uchar>(80 + 120 * std::sqrt(std::max(0.0, 1 - (2 * t - 1) * (2 * t - 1))));
+}
+
+// A smooth shaded stem of known width on a cluttered background.
+cv::Mat StemWindow(int stem_px, int left) {
+  cv::Mat img = ClutteredWindow();
+  for (int c = left; c < left + stem_px; ++c) img.col(c).setTo(StemShade((c + 0.5 - left) / stem_px));
   return img;
 }
 
@@ -269,18 +276,10 @@ TEST(StemWidthLidarSupport, TrackOnAStemIsKeptBetweenStemsOrAtTheNextRowDropped)
 TEST(StemWidthForeground, LeanOfTheStemIsItsSlopeInTheImage) {
   constexpr double kLeanTolerance = 0.01;  // du/dv
   for (const double lean : {0.0, 0.08, -0.2}) {
-    cv::Mat img(480, 192, CV_8U);
-    cv::RNG rng(3);
-    img.setTo(30);
-    for (int i = 0; i < 400; ++i)
-      cv::ellipse(img, cv::Point(rng.uniform(0, 192), rng.uniform(0, 480)), cv::Size(rng.uniform(3, 20), rng.uniform(2, 8)),
-                  rng.uniform(0.0, 180.0), 0, 360, cv::Scalar(rng.uniform(10, 70)), -1);
+    cv::Mat img = ClutteredWindow();
     for (int r = 0; r < 480; ++r) {
       const double left = 96 - 20 + lean * (r - 240);
-      for (int c = static_cast<int>(std::ceil(left)); c < left + 40; ++c) {
-        const double t = (c + 0.5 - left) / 40;
-        img.at<uchar>(r, c) = static_cast<uchar>(80 + 120 * std::sqrt(std::max(0.0, 1 - (2 * t - 1) * (2 * t - 1))));
-      }
+      for (int c = static_cast<int>(std::ceil(left)); c < left + 40; ++c) img.at<uchar>(r, c) = StemShade((c + 0.5 - left) / 40);
     }
     StemWidthOptions o;
     cv::Mat hull;
