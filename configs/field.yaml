@@ -36,10 +36,12 @@ phenotype:
     erode: {size: 9}
     components: {min_area_px: 3000, min_eccentricity: 0.8, max_tilt_deg: 28}
     lines: 8
-    # Leaves at the row's depth: dropped when the LIDAR sees no stem where the track is, or when
+    # Leaves at the row's depth: dropped when the LIDAR sees no stem where the track is, or only
+    # a neighbour's edge off to one side (max_lidar_offset, a fraction of the half width), or when
     # the track leans like a leaf. camera_above_m is the rig's camera-to-LIDAR-plane height.
-    track: {max_lidar_gap_m: 0.012, max_lean: 0.13}
-    lidar: {camera_above_m: 0.2, camera_ahead_m: 0}
+    # stem_depth: each stem's LIDAR width at its own depth (its returns), not the row line's.
+    track: {max_lidar_gap_m: 0.012, max_lean: 0.13, max_lidar_offset: 0.7}
+    lidar: {camera_above_m: 0.2, camera_ahead_m: 0, stem_depth: true}
 simulate:
   # Field sorghum at mid-season; `simulate --preset field` starts from this section.
   plant:

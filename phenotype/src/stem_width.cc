@@ -84,6 +84,8 @@ void StemWidthOptions::Declare(OptionSet& s) {
   s.Add("track.max_width_change", &track_max_width_change, "a detection whose width differs from a track's median by more than this fraction is not that track's (0 = off)", AtLeast(0.0));
   s.Add("track.max_lidar_gap_m", &track_max_lidar_gap_m, "a track farther than this (median over its frames) from the LIDAR's row returns is not a stem (0 = off)", AtLeast(0.0));
   s.Add("track.max_lean", &track_max_lean, "a track whose median lean in the image (du/dv) is larger is a leaf, not a stem (0 = off)", AtLeast(0.0));
+  s.Add("track.max_lidar_offset", &track_max_lidar_offset, "a track whose own LIDAR returns (within its half width) are centred further off it than this fraction of its half width (median over its frames) is not a stem (0 = off)", AtLeast(0.0));
+  s.Add("lidar.stem_depth", &lidar_stem_depth, "a stem's LIDAR width at its own depth (the row line's plus its returns' offset from it), not the row line's");
   s.Add("lidar.band_m", &lidar_band_m, "row returns for the support check lie within this of the fitted row line", GreaterThan(0.0));
   s.Add("lidar.camera_above_m", &camera_above_lidar_m, "the camera's height above the LIDAR's scan plane", AtLeast(0.0));
   s.Add("lidar.camera_ahead_m", &camera_ahead_of_lidar_m, "the camera's offset ahead of the LIDAR along the row");
@@ -211,23 +213,32 @@ std::optional<double> FitRowDistance(const std::vector<double>& angle, const std
 
 namespace {
 
+// The returns within lidar.band_m of the line: x sorted, and (dy) their lateral offsets from it.
 std::vector<double> BandOf(const std::vector<double>& xs, const std::vector<double>& ys, double a, double b,
-                           const StemWidthOptions& o) {
-  std::vector<double> band;
-  for (size_t i = 0; i < xs.size(); ++i)
-    if (std::abs(ys[i] - a - b * xs[i]) < o.lidar_band_m) band.push_back(xs[i]);
+                           const StemWidthOptions& o, std::vector<double>* dy) {
+  std::vector<std::pair<double, double>> band;
+  for (size_t i = 0; i < xs.size(); ++i) {
+    const double r = ys[i] - a - b * xs[i];
+    if (std::abs(r) < o.lidar_band_m) band.push_back({xs[i], r});
+  }
   std::sort(band.begin(), band.end());
-  return band;
+  std::vector<double> x;
+  if (dy) dy->clear();
+  for (const auto& [bx, r] : band) {
+    x.push_back(bx);
+    if (dy) dy->push_back(r);
+  }
+  return x;
 }
 
 }  // namespace
 
 std::vector<double> RowBandX(const std::vector<double>& angle, const std::vector<double>& range,
-                             const StemWidthOptions& o) {
+                             const StemWidthOptions& o, std::vector<double>* dy) {
   std::vector<double> xs, ys;
   double a = 0, b = 0;
   if (!FitRowLine(angle, range, o, xs, ys, &a, &b)) return {};
-  return BandOf(xs, ys, a, b, o);
+  return BandOf(xs, ys, a, b, o, dy);
 }
 
 double NearestGap(const std::vector<double>& sorted_x, double x) {
@@ -250,6 +261,52 @@ double TrackLidarGap(const std::vector<LidarSupportFrame>& frames, double lean, 
   return Median(std::move(gaps));
 }
 
+// pi/4: the mean of sqrt(1 - p^2) over the impact parameter p in [-1, 1] (lidar.surface_fraction).
+constexpr double kPi4 = M_PI / 4;
+
+namespace {
+
+// One pass of TrackLidarCentre with the stem at depth_m + dy (its position and carry-down too).
+LidarCentre CentreAtDepth(const std::vector<LidarSupportFrame>& frames, double lean, double fx, double dy) {
+  std::vector<double> offsets, dys;
+  for (const LidarSupportFrame& f : frames) {
+    if (f.band_x == nullptr || !(f.half_m > 0)) continue;
+    const double depth = f.depth_m + dy;
+    const double axis = f.x_m + f.ray * (depth - f.depth_m) - lean * f.dz_px * depth / fx;  // as TrackLidarGap
+    const double x = axis - kPi4 * f.half_m * axis / std::hypot(axis, f.lateral_m + dy + f.half_m);
+    const auto lo = std::lower_bound(f.band_x->begin(), f.band_x->end(), x - f.half_m);
+    const auto hi = std::upper_bound(lo, f.band_x->end(), x + f.half_m);
+    if (lo == hi) {
+      offsets.push_back(std::numeric_limits<double>::infinity());
+      continue;
+    }
+    double sx = 0, sdy = 0;
+    for (auto it = lo; it != hi; ++it) {
+      sx += *it;
+      if (f.band_dy) sdy += (*f.band_dy)[static_cast<size_t>(it - f.band_x->begin())];
+    }
+    const double count = static_cast<double>(hi - lo);
+    offsets.push_back(std::abs(sx / count - x) / f.half_m);
+    if (f.band_dy) dys.push_back(sdy / count);
+  }
+  LidarCentre c;
+  if (!offsets.empty()) c.offset = Median(std::move(offsets));
+  if (!dys.empty()) c.dy_m = Median(std::move(dys));
+  return c;
+}
+
+}  // namespace
+
+LidarCentre TrackLidarCentre(const std::vector<LidarSupportFrame>& frames, double lean, double fx) {
+  // At the row line's depth first; then again at the stem's own depth, which moves where the
+  // camera puts it along the row by ray x dy (a stem 1 cm behind the line, 12 cm ahead of the
+  // camera's axis: 4 mm, a thin stem's half width).
+  const LidarCentre row = CentreAtDepth(frames, lean, fx, 0);
+  if (!std::isfinite(row.dy_m)) return row;
+  const LidarCentre own = CentreAtDepth(frames, lean, fx, row.dy_m);
+  return std::isfinite(own.dy_m) ? own : row;
+}
+
 LidarDistances::LidarDistances(const fs::path& file, const StemWidthOptions& o) {
   const auto rows = ReadNumericCsv(file, {"t_s", "angle_rad", "range_m"});
   if (rows.empty()) throw InputError(file, "no LIDAR returns (only a header)");
@@ -268,7 +325,9 @@ LidarDistances::LidarDistances(const fs::path& file, const StemWidthOptions& o) 
     const bool fitted = FitRowLine(angle, range, o, xs, ys, &a, &b);
     lateral_.push_back(fitted ? a / std::sqrt(1 + b * b) : std::nan(""));
     // Kept only where the support check reads them (a scan's band is ~100 positions).
-    band_x_.push_back(fitted && o.track_max_lidar_gap_m > 0 ? BandOf(xs, ys, a, b, o) : std::vector<double>{});
+    std::vector<double> dy;
+    band_x_.push_back(fitted && o.UsesLidarBand() ? BandOf(xs, ys, a, b, o, &dy) : std::vector<double>{});
+    band_dy_.push_back(std::move(dy));
     if (!fitted) ++empty_scans_;
     i = j;
   }
@@ -725,7 +784,7 @@ void RunStemWidth(const StemWidthRequest& request) {
   const bool per_frame_flow = o.flow_per_frame || o.frame_flow_check || !o.flow_from_track;
   std::vector<Stem> stems;
   std::map<std::string, int> counts;
-  std::string tracks_csv = "track,group,fate,lidar_gap_mm,lidar_gap_straight_mm,lean\n";  // debug.tracks: every track's fate
+  std::string tracks_csv = "track,group,fate,lidar_gap_mm,lidar_gap_straight_mm,lean,lidar_offset,lidar_dy_mm,frames\n";  // debug.tracks: every track's fate
   std::string travel_csv = "frame,encoder_x_m,camera_x_m\n";
   int frames_total = 0, next_track = 1;
   double process_seconds = 0, decode_seconds = 0, process_cpu_seconds = 0;
@@ -749,9 +808,12 @@ void RunStemWidth(const StemWidthRequest& request) {
       if (!o.debug_tracks) return;
       const double gap = o.track_max_lidar_gap_m > 0 ? TrackLidarGap(t.support, Median(t.leans), fx) : std::nan("");
       const double straight = o.track_max_lidar_gap_m > 0 ? TrackLidarGap(t.support, 0, fx) : std::nan("");
+      const LidarCentre centre = o.UsesLidarBand() ? TrackLidarCentre(t.support, o.lidar_gap_lean ? Median(t.leans) : 0.0, fx)
+                                                   : LidarCentre{};
       for (const int m : t.members)
         tracks_csv += std::to_string(m) + "," + std::to_string(t.id) + "," + what + "," + Num(1000 * gap, 2) + "," +
-                      Num(1000 * straight, 2) + "," + Num(t.leans.empty() ? std::nan("") : Median(t.leans), 4) + "\n";
+                      Num(1000 * straight, 2) + "," + Num(t.leans.empty() ? std::nan("") : Median(t.leans), 4) + "," +
+                      Num(centre.offset, 3) + "," + Num(1000 * centre.dy_m, 2) + "," + std::to_string(t.frames.size()) + "\n";
     };
     auto make_stem = [&](const Track& t) {
       if (static_cast<int>(t.flow_mm.size()) < o.min_track_frames) {
@@ -794,7 +856,22 @@ void RunStemWidth(const StemWidthRequest& request) {
         fate(t, "lidar_gap");
         return;
       }
-      s.lidar_mm = TrimmedMean(t.lidar_mm, o.trim_fraction);
+      const LidarCentre centre = o.track_max_lidar_offset > 0 || o.lidar_stem_depth
+                                     ? TrackLidarCentre(t.support, o.lidar_gap_lean ? lean : 0.0, fx)
+                                     : LidarCentre{};
+      if (o.track_max_lidar_offset > 0 && !(centre.offset <= o.track_max_lidar_offset)) {
+        ++counts["rejected_lidar_offset"];
+        fate(t, "lidar_offset");
+        return;
+      }
+      if (o.lidar_stem_depth && std::isfinite(centre.dy_m)) {
+        // The stem's own depth: the row line's plus its returns' offset from the line.
+        std::vector<double> widths;
+        for (size_t i = 0; i < t.lidar_mm.size(); ++i) widths.push_back(t.lidar_mm[i] * (1 + centre.dy_m / t.distance[i]));
+        s.lidar_mm = TrimmedMean(widths, o.trim_fraction);
+      } else {
+        s.lidar_mm = TrimmedMean(t.lidar_mm, o.trim_fraction);
+      }
       if (!camera_x.empty()) {
         std::vector<double> x;
         for (size_t i = 0; i < t.frames.size(); ++i)
@@ -966,7 +1043,7 @@ void RunStemWidth(const StemWidthRequest& request) {
           tr.wp.push_back(det.wp_mean);
           tr.distance.push_back(distance * surface);  // the axis's depth: what the centre's motion and offset scale with
           tr.lidar_mm.push_back(w_lidar);
-          if (o.track_max_lidar_gap_m > 0) {
+          if (o.UsesLidarBand()) {
             // Where the LIDAR should see this stem: its place along the row at the scan's time
             // (the robot moved speed x (t - t_scan) meanwhile), and how far below the
             // detection's centre the LIDAR's plane crosses the stem in the image.
@@ -976,6 +1053,10 @@ void RunStemWidth(const StemWidthRequest& request) {
               f.x_m = (cx - u) * f.depth_m / fx + o.camera_ahead_of_lidar_m + *speed * (t - lidar.ScanTime(*scan_i));
               f.dz_px = cy + o.camera_above_lidar_m * fy / f.depth_m - (det.v + o.window_y);
               f.band_x = &lidar.BandX(*scan_i);
+              f.band_dy = &lidar.BandDy(*scan_i);
+              f.half_m = 0.5 * k * f.depth_m;
+              f.ray = (cx - u) / fx;
+              f.lateral_m = distance + cap.camera_from_lidar_lateral_m;
             }
             tr.support.push_back(f);
           }

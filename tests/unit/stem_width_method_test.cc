@@ -211,6 +211,12 @@ TEST(StemWidthConfig, SubsectionIsItsOwnAndThePhenotypeSectionSkipsIt) {
   EXPECT_EQ(sw.lines, 4);
   // Still strict about typos inside the subsection.
   EXPECT_THROW(ApplyConfigText(a, "phenotype:\n  stem_width:\n    linse: 6\n", "t.yaml"), UsageError);
+  // The centring check's threshold is checked, and both new options load.
+  EXPECT_THROW(LoadOptions<StemWidthOptions>("", {"phenotype.stem_width.track.max_lidar_offset=-0.1"}), UsageError);
+  const auto centred = LoadOptions<StemWidthOptions>(
+      "", {"phenotype.stem_width.track.max_lidar_offset=0", "phenotype.stem_width.lidar.stem_depth=false"});
+  EXPECT_EQ(centred.track_max_lidar_offset, 0);
+  EXPECT_FALSE(centred.lidar_stem_depth);
 }
 
 
@@ -271,6 +277,43 @@ TEST(StemWidthLidarSupport, TrackOnAStemIsKeptBetweenStemsOrAtTheNextRowDropped)
   EXPECT_TRUE(std::isinf(TrackLidarGap({{0.12, 370, depth, nullptr}}, 0, fx)));
   EXPECT_NEAR(NearestGap({0.0, 0.1}, 0.07), 0.03, 1e-12);
   EXPECT_TRUE(std::isinf(NearestGap({}, 0.07)));
+}
+
+TEST(StemWidthLidarSupport, CentringDropsALeafBesideAStemAndGivesTheStemsOwnDepth) {
+  constexpr double kCentredOffset = 0.25;    // a stem's own returns: centred to a quarter of its half width
+  constexpr double kOwnDepthToleranceM = 0.003;
+  StemWidthOptions o;
+  // The row at 0.38 m, stems every 6 cm (11 mm radius); the one at 0.12 m stands 1 cm behind it.
+  std::vector<RoundStem> stems;
+  for (int i = -20; i <= 20; ++i) stems.push_back({0.06 * i, i == 2 ? 0.39 : 0.38, 0.011});
+  std::vector<double> angle, range, dy;
+  CastScan(stems, &angle, &range);
+  const std::vector<double> band = RowBandX(angle, range, o, &dy);
+  ASSERT_EQ(dy.size(), band.size());
+  const double fx = 554.3, depth = 0.30;
+  auto track = [&](double x, double half) {
+    std::vector<LidarSupportFrame> frames;
+    for (int f = 0; f < 10; ++f) frames.push_back({x + 0.0005 * (f % 3 - 1), 370, depth, &band, &dy, half, 0.38, 0.4});
+    return frames;
+  };
+  ASSERT_GT(o.track_max_lidar_offset, 0);
+  ASSERT_TRUE(o.lidar_stem_depth);
+  // Stems on the row line and 1 cm behind it: centred, at their own depths.
+  const LidarCentre on = TrackLidarCentre(track(0.06, 0.011), 0, fx);
+  EXPECT_LT(on.offset, kCentredOffset);
+  EXPECT_NEAR(on.dy_m, 0.0, kOwnDepthToleranceM);
+  const LidarCentre behind = TrackLidarCentre(track(0.12, 0.011), 0, fx);
+  EXPECT_LT(behind.offset, kCentredOffset);
+  EXPECT_NEAR(behind.dy_m, 0.01, kOwnDepthToleranceM);
+  // A 2 cm leaf hanging 2 cm beside the stem at 0.06 m: within the support gap of that stem's
+  // edge returns, but those lie at one side of it.
+  EXPECT_LT(TrackLidarGap(track(0.08, 0.01), 0, fx), o.track_max_lidar_gap_m);
+  EXPECT_GT(TrackLidarCentre(track(0.08, 0.01), 0, fx).offset, o.track_max_lidar_offset);
+  // Nothing near it, or no scan: no support.
+  EXPECT_TRUE(std::isinf(TrackLidarCentre(track(0.03, 0.008), 0, fx).offset));
+  const LidarCentre none = TrackLidarCentre({{0.06, 370, depth, nullptr, nullptr, 0.011, 0.38, 0.4}}, 0, fx);
+  EXPECT_TRUE(std::isinf(none.offset));
+  EXPECT_TRUE(std::isnan(none.dy_m));
 }
 
 TEST(StemWidthForeground, LeanOfTheStemIsItsSlopeInTheImage) {

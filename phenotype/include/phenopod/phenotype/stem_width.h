@@ -122,6 +122,17 @@ struct StemWidthOptions {
   // 201-206: real stems' |lean| at most 0.123 (98 % under 0.097), 7 of the 10 false stems
   // 0.138-0.32. 0 = off.
   double track_max_lean = 0.13;
+  // LIDAR centring (not in the paper): a stem's own returns span it evenly, so their mean along
+  // the row, among those within its half width of its track's position, lies at that position;
+  // a leaf hanging beside a stem (within track.max_lidar_gap_m of the stem's edge returns)
+  // catches only the neighbour's edge, off to one side, or none. A track whose median offset
+  // (|mean - position| / half width; +inf for a frame without returns) is above this is
+  // dropped. 0 = off.
+  double track_max_lidar_offset = 0.7;
+  // A stem's LIDAR width at its own depth: the row line's plus the median lateral offset of its
+  // own returns from the line (the same near-surface offset the row line has, so the
+  // surface term stays). Stems stand 8 mm (sd) off the row line, ~2.7 % of the depth each.
+  bool lidar_stem_depth = true;
   double lidar_band_m = 0.03;           // row returns: within this of the fitted row line
   double camera_above_lidar_m = 0.2;    // heights (the simulated rig: 0.45 and 0.25 m)
   double camera_ahead_of_lidar_m = 0;   // along the row (the simulated rig: the same x)
@@ -132,6 +143,9 @@ struct StemWidthOptions {
   double trim_fraction = 0.2;       // each end, for a stem's robust mean over its frames
   double histogram_bin_mm = 2;
   bool debug_tracks = false;        // debug_tracks.csv / debug_stems.csv for scripts/diagnose-stem-width
+
+  // The scans' row returns are kept (and each frame's support computed) for these.
+  bool UsesLidarBand() const { return track_max_lidar_gap_m > 0 || track_max_lidar_offset > 0 || lidar_stem_depth; }
 
   void Declare(OptionSet& s);
   void Check() const { CheckDeclared(*this); }

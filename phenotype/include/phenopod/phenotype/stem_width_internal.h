@@ -2,6 +2,7 @@
 // The pieces of the stem-width method, exposed for unit tests and the benchmark.
 
 #include <filesystem>
+#include <limits>
 #include <optional>
 #include <string>
 #include <vector>
@@ -34,8 +35,9 @@ std::optional<double> FitRowDistance(const std::vector<double>& angle, const std
 
 // The returns of one scan on the fitted row line (within lidar.band_m of it): their positions
 // along the row (LIDAR x, forward), sorted. Empty when the scan has no fit.
+// dy (optional): each return's lateral offset from the line, in the same order.
 std::vector<double> RowBandX(const std::vector<double>& angle, const std::vector<double>& range,
-                             const StemWidthOptions& o);
+                             const StemWidthOptions& o, std::vector<double>* dy = nullptr);
 
 // Distance from x to the nearest of the sorted positions; +inf when there are none.
 double NearestGap(const std::vector<double>& sorted_x, double x);
@@ -46,10 +48,31 @@ double NearestGap(const std::vector<double>& sorted_x, double x);
 struct LidarSupportFrame {
   double x_m = 0, dz_px = 0, depth_m = 0;
   const std::vector<double>* band_x = nullptr;
+  // For the centring check and the stem's own depth: the scan's returns' lateral offsets from the
+  // row line (parallel to band_x; + is farther from the robot) and the stem's half width, m.
+  const std::vector<double>* band_dy = nullptr;
+  double half_m = 0;
+  double lateral_m = 0;  // the LIDAR's distance to the row line
+  double ray = 0;        // (cx - u) / f: x_m moves by ray x a change of depth
 };
 // The track's median gap to the row returns, each frame's position carried down dz_px rows
 // along `lean` (du/dv of the stem in the image; 0 = straight down). +inf without frames.
 double TrackLidarGap(const std::vector<LidarSupportFrame>& frames, double lean, double fx);
+
+// The returns a track's stem gives the LIDAR, frame by frame: those within its half width of
+// where their mean should lie (its position, carried down along `lean` as for TrackLidarGap,
+// moved towards the LIDAR by pi/4 of the half width times the sine of the angle it is seen at:
+// the beams hit the near side of a round stem). offset: the median over frames of |their mean x
+// - that place| / half width (+inf for a frame with none): ~0 for a stem, whose returns span it
+// evenly; >= ~0.5 for a leaf hanging beside a stem, which catches only the neighbour's edge;
+// +inf when the median frame has none. dy_m: the median over frames with
+// returns of their mean lateral offset from the row line (the stem's own depth is the row's plus
+// this); NaN when no frame has returns or band_dy is missing.
+struct LidarCentre {
+  double offset = std::numeric_limits<double>::infinity();
+  double dy_m = std::numeric_limits<double>::quiet_NaN();
+};
+LidarCentre TrackLidarCentre(const std::vector<LidarSupportFrame>& frames, double lean, double fx);
 
 class LidarDistances {
  public:
@@ -60,12 +83,13 @@ class LidarDistances {
   std::optional<size_t> ScanAt(double t, double max_gap) const;
   double ScanTime(size_t i) const { return t_[i]; }
   const std::vector<double>& BandX(size_t i) const { return band_x_[i]; }
+  const std::vector<double>& BandDy(size_t i) const { return band_dy_[i]; }
   int scans() const { return static_cast<int>(t_.size()); }
   int empty_scans() const { return empty_scans_; }
 
  private:
   std::vector<double> t_, lateral_;
-  std::vector<std::vector<double>> band_x_;
+  std::vector<std::vector<double>> band_x_, band_dy_;  // sorted by x; dy parallel
   int empty_scans_ = 0;
 };
 
