@@ -69,6 +69,7 @@ void LeavesOptions::Declare(OptionSet& s) {
   s.Add("leaves.split.normals.enabled", &split_normals, "split a leaf whose normals form two orientations that one quadric cannot follow (touching leaves at one depth; beyond the paper)");
   s.Add("leaves.split.normals.min_px", &split_normal_min_px, "leaves with fewer pixels are not tested", AtLeast(1));
   s.Add("leaves.split.normals.step_px", &split_normal_step_px, "normals from central differences of the smoothed depth this many px apart", InRange(1, 10));
+  s.Add("leaves.split.normals.smooth_px", &split_normal_smooth_px, "each normal is averaged with the leaf's normals in a square of this half-width before the 2-means, px (0 = none)", InRange(0, 10));
   s.Add("leaves.split.normals.min_angle_deg", &split_normal_min_angle_deg, "the two parts' mean normals differ by at least this, degrees", InRange(0.0, 90.0));
   s.Add("leaves.split.normals.min_part", &split_normal_min_part, "each part holds at least this fraction of the leaf's pixels with a normal", InRange(0.0, 0.5));
   s.Add("leaves.split.normals.min_ratio", &split_normal_min_ratio, "one quadric over both parts fits at least this many times worse (RMS) than the worse part alone", AtLeast(1.0));
@@ -779,9 +780,11 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
     if (int(members.size()) < groups) members.resize(groups);
     for (auto& m : members) m.clear();
     for (const int i : owned) members[own[i]].push_back(i);
-    thread_local std::vector<Eigen::Vector3f> normal;
+    thread_local std::vector<Eigen::Vector3f> normal, smoothed;
+    thread_local std::vector<char> has_normal;
     thread_local std::vector<int> cluster, label, queue;
     normal.resize(n);
+    if (o.split_normal_smooth_px > 0) smoothed.resize(n), has_normal.resize(n, 0);
     cluster.resize(n);
     label.resize(n);
     const int k = o.split_normal_step_px;
@@ -807,6 +810,23 @@ LeafResult SegmentLeaves(const LeafFrame& f, const LeavesOptions& o) {
         if (nn.z() > 0) nn = -nn;  // towards the camera
         normal[i] = nn.cast<float>();
         with_normal.push_back(i);
+      }
+      // Normals of central differences are noisy from pixel to pixel, so the 2-means clusters
+      // came out fragmented: on the tuning frames most touching pairs that stayed one leaf
+      // failed because the smaller leaf's largest 4-connected part held 10-50 normal pixels.
+      // Each normal is first averaged over the leaf's own normals in a (2r+1)^2 square (none
+      // from across its outline). has_normal is set for this leaf's pixels only, and cleared.
+      if (const int r = o.split_normal_smooth_px; r > 0) {
+        for (const int i : with_normal) has_normal[i] = 1;
+        for (const int i : with_normal) {
+          const int y = i / w, x = i % w;
+          Eigen::Vector3f acc = Eigen::Vector3f::Zero();
+          for (int yy = std::max(y - r, 0); yy <= std::min(y + r, h - 1); ++yy)
+            for (int xx = std::max(x - r, 0); xx <= std::min(x + r, w - 1); ++xx)
+              if (has_normal[yy * w + xx]) acc += normal[yy * w + xx];
+          smoothed[i] = acc.normalized();
+        }
+        for (const int i : with_normal) has_normal[i] = 0, normal[i] = smoothed[i];
       }
       const int min_part = std::max(o.min_leaf_px, int(std::ceil(o.split_normal_min_part * with_normal.size())));
       if (int(with_normal.size()) < 2 * min_part) continue;

@@ -6,6 +6,7 @@
 
 #include <cmath>
 #include <map>
+#include <random>
 
 #include "phenopod/core/error.h"
 #include "phenopod/segment/leaves.h"
@@ -15,6 +16,7 @@ namespace phenopod {
 namespace {
 
 constexpr double kF = 525, kCx = 320, kCy = 240;
+constexpr float kNoiseM = 0.003;  // depth noise of the noisy-crease test, m
 
 LeafFrame Blank(float background_z) {
   LeafFrame f;
@@ -163,6 +165,52 @@ TEST(LeavesNormalSplit, TouchingLeavesAtOneDepthAreSplitAtTheCrease) {
         if (r.instances.at<uint16_t>(row, col) == L.id && (left ? col > hinge_col + kCreaseTolerancePx : col < hinge_col - kCreaseTolerancePx)) ++wrong_side;
     EXPECT_EQ(wrong_side, 0) << "leaf " << L.id;
   }
+}
+
+// Kinect-like depth on the planes painted so far: noise of sigma kNoiseM along each ray, then
+// disparity quantised to 1/8 px (baseline 7.5 cm), as simulate rgbd does; fixed seed.
+void KinectNoise(LeafFrame* f, float below_z) {
+  std::mt19937 rng(7);
+  std::normal_distribution<float> noise(0.0f, kNoiseM);
+  const double fb = kF * 0.075;
+  for (size_t i = 0; i < f->z.size(); ++i) {
+    if (!(f->z[i] < below_z)) continue;
+    const double z = fb / (std::round(fb / (f->z[i] + noise(rng)) * 8) / 8);
+    const float s = float(z / f->z[i]);  // along the pixel's ray
+    f->x[i] *= s, f->y[i] *= s, f->z[i] *= s;
+  }
+}
+
+// The crease again, at the plants' distance (1.3 m) with Kinect-like depth, and a narrower
+// second leaf (6 x 10 cm) at 40 degrees: the normal split, with its normals averaged over
+// split.normals.smooth_px, still cuts at the hinge; and one flat leaf with the same depth noise
+// stays one leaf (the smoothing must not make noise look like a crease). The unsmoothed split
+// also cut the crease in every variant tried while writing this test: no synthetic case was
+// found where the smoothing alone decides (on the tuning frames it did: partly hidden leaves
+// with mixed-depth rims, docs/leaves.md).
+TEST(LeavesNormalSplit, NoisyCreaseIsSplitFlatNoisyLeafIsNot) {
+  const double half = 0.05, narrow = 0.03, a = 40 * M_PI / 180;
+  const Eigen::Vector3d hinge(0.0, 0.0, 1.3), up(0, 1, 0), away(std::cos(a), 0, std::sin(a));
+  LeafFrame f = Blank(2.0f);
+  PaintPlane(&f, hinge + Eigen::Vector3d(-half, 0, 0), Eigen::Vector3d(1, 0, 0), half, up, half);
+  PaintPlane(&f, hinge + narrow * away, away, narrow, up, half);
+  KinectNoise(&f, 1.9f);
+  const LeafResult r = SegmentLeaves(f, LeavesOptions{});
+  ASSERT_EQ(r.leaves.size(), 2u);
+  const int hinge_col = int(kCx);
+  constexpr double kCreaseTolerancePx = 5;  // noisy normals: the parts meet within this of the hinge
+  for (const auto& L : r.leaves) {
+    int wrong_side = 0;
+    const bool left = L.u_px < hinge_col;
+    for (int row = 0; row < 480; ++row)
+      for (int col = 0; col < 640; ++col)
+        if (r.instances.at<uint16_t>(row, col) == L.id && (left ? col > hinge_col + kCreaseTolerancePx : col < hinge_col - kCreaseTolerancePx)) ++wrong_side;
+    EXPECT_EQ(wrong_side, 0) << "leaf " << L.id;
+  }
+  LeafFrame flat = Blank(2.0f);
+  PaintPlane(&flat, hinge, Eigen::Vector3d(1, 0, 0), half, up, half);
+  KinectNoise(&flat, 1.9f);
+  EXPECT_EQ(SegmentLeaves(flat, LeavesOptions{}).leaves.size(), 1u);
 }
 
 // A green patch with depth on a 5 x 5 block only (a leaf seen almost edge-on): a leaf of 25

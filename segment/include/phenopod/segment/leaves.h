@@ -64,18 +64,19 @@ struct LeavesOptions {
   bool refill_small = true;        // leaves under min_leaf_px after split and merge go back to the fill (beyond the paper)
   double merge_iou = 0.5;          // contours of one leaf converging on each other are merged
   bool split_depth_steps = true;   // a leaf whose depth falls apart into parts across steps is split into them
-  double split_step_m = 0.015;     // ... a step between 4-neighbours larger than this
+  double split_step_m = 0.01;      // ... a step between 4-neighbours larger than this
   int split_min_part_px = 15;      // ... when two or more parts have at least this many depth pixels each
   bool split_normals = true;       // a leaf whose normals fall into two orientations that one quadric cannot follow is split
   int split_normal_min_px = 300;   // ... leaves with at least this many pixels are tested
   int split_normal_step_px = 2;    // ... normals from central differences this far apart
+  int split_normal_smooth_px = 2;  // ... each averaged with the leaf's normals within this many px (0 = none)
   double split_normal_min_angle_deg = 25;  // ... the two parts' mean normals differ by at least this
   double split_normal_min_part = 0.1;      // ... each part holds at least this fraction of the leaf's normal pixels
   double split_normal_min_ratio = 1.1;     // ... and one quadric over both fits this many times worse than the worse part
   bool merge_surfaces = true;      // adjacent leaves whose points one quadric fits as well as each alone are one leaf
   double merge_max_rms_m = 0.0045; // ... when that joint fit's RMS residual is at most this
-  double merge_max_ratio = 1.05;   // ... and at most this times the worse of the two fits alone
-  int merge_min_contact_px = 5;    // ... and they share at least this many 4-neighbour pixel pairs
+  double merge_max_ratio = 1.1;    // ... and at most this times the worse of the two fits alone
+  int merge_min_contact_px = 2;    // ... and they share at least this many 4-neighbour pixel pairs
   int min_leaf_px = 60;            // smaller leaves are dropped (the paper ignored small leaves)
   AreaSurface area_surface = AreaSurface::kQuadric;  // leaf surface the area integrates: fitted quadric, or the smoothed depth mesh
   double smooth_sigma_px = 2.0;    // depth smoothing inside a leaf before triangulation (area.surface mesh)
