@@ -6,13 +6,15 @@
 //
 // Written here rather than with pcl::RegionGrowing because PCL's class picks its own seeds (the
 // flattest points) and grows one region at a time with no competition between seeds; the issue
-// needs seeds at the nodes and geodesic conflict resolution.
+// needs seeds at the nodes and geodesic conflict resolution, and crossing blades need the
+// competition to follow each blade's continuity (below).
 #include <pcl/kdtree/kdtree_flann.h>
 #include <pcl/point_types.h>
 
 #include <algorithm>
 #include <cmath>
 #include <queue>
+#include <unordered_set>
 
 #include "phenopod/core/labels.h"
 #include "pcl_cloud.h"
@@ -80,33 +82,83 @@ LeafRegions GrowLeaves(const StemModel& stem, const std::vector<Node>& nodes, co
   }
 
   const double cos_limit = std::cos(o.leaf_normal_angle_deg * 3.14159265358979323846 / 180.0);
+  // Crossing blades (leaves.continuity_angle_deg): where a steep blade runs up past the base of
+  // the blade two nodes above it on the same side, the two surfaces cross, and the upper blade's
+  // seeds, being nearer, reach the crossing first and flow on into the lower blade's outer part.
+  // The smoothed normals turn gradually across the crossing (the fit blends the two sheets
+  // there), so the neighbour-to-neighbour test passes. Compared with the normal the path had
+  // leaves.continuity_length_m behind it, the turn onto the other sheet is the two blades'
+  // inclination difference (30-40 deg). A step that turns more than the limit is not refused
+  // (a blade's own droop can turn as much, and nothing else would reach its tip): it counts as a
+  // turn, and the queue orders by turns first, then distance, so a point goes to the region
+  // whose path reaches it with the fewest turns, the geodesically nearest among those. Paths
+  // shorter than the length (at the collar) are not tested.
+  // The lower blade's region still meets the band at the crossing that the upper one settled
+  // before it turned; it may pass through up to leaves.pass_through_m of another region's points
+  // (settling them for itself without taking them) to reach its own outer part beyond.
+  const bool continuity = o.leaf_continuity_angle_deg > 0;
+  const bool pass = o.leaf_pass_through_m > 0;
+  const double cos_continuity = std::cos(o.leaf_continuity_angle_deg * 3.14159265358979323846 / 180.0);
+  struct State {       // a point settled by a region: its owner, or one passing through
+    size_t li;
+    double d;
+    long parent;       // state it was reached from (-1: a seed)
+    double foreign;    // length of the path's current run through another region's points
+  };
   struct Item {
+    int turns;         // steps where the path failed the continuity test
     double d;
     size_t li;
     int region;
-    bool operator>(const Item& other) const { return d > other.d; }
+    long parent;
+    bool operator>(const Item& other) const { return turns != other.turns ? turns > other.turns : d > other.d; }
   };
   std::priority_queue<Item, std::vector<Item>, std::greater<Item>> queue;
   for (size_t li = 0; li < leaf.size(); ++li)
-    if (seed_of[leaf[li]] >= 0) queue.push({0.0, li, seed_of[leaf[li]]});
-  std::vector<bool> settled(leaf.size(), false);
+    if (seed_of[leaf[li]] >= 0) queue.push({0, 0.0, li, seed_of[leaf[li]], -1});
+  std::vector<State> states;
+  std::vector<int> owner(leaf.size(), -1);
+  std::unordered_set<uint64_t> passed;  // (point, region) settled by a region passing through
+  const uint64_t regions_u = static_cast<uint64_t>(std::max(region_count, 1));
+  auto settled = [&](size_t li, int region) {
+    return owner[li] == region || (owner[li] >= 0 && pass && passed.count(li * regions_u + static_cast<uint64_t>(region)) > 0);
+  };
   while (!queue.empty()) {
     const Item item = queue.top();
     queue.pop();
-    if (settled[item.li]) continue;
-    settled[item.li] = true;
+    const bool own = owner[item.li] < 0;
+    if (!own && (!pass || settled(item.li, item.region))) continue;
     const size_t i = leaf[item.li];
-    out.region[i] = item.region;
-    out.geodesic[i] = item.d;
+    const State* from = item.parent < 0 ? nullptr : &states[static_cast<size_t>(item.parent)];
+    const double foreign = own || !from ? 0.0 : from->foreign + (item.d - from->d);
+    if (own) {
+      owner[item.li] = item.region;
+      out.region[i] = item.region;
+      out.geodesic[i] = item.d;
+    } else {
+      passed.insert(item.li * regions_u + static_cast<uint64_t>(item.region));
+    }
+    const long self = static_cast<long>(states.size());
+    states.push_back({item.li, item.d, item.parent, foreign});
     // Algorithm 1: a member grows on only when it is flat enough (seeds always do).
     if (seed_of[i] < 0 && pts.curvature[i] >= o.leaf_curvature_max) continue;
+    if (foreign > o.leaf_pass_through_m) continue;
+    // The normal the path had continuity_length_m back (none on a shorter path).
+    const Eigen::Vector3d* behind = nullptr;
+    if (continuity)
+      for (long a = item.parent; a >= 0; a = states[static_cast<size_t>(a)].parent)
+        if (item.d - states[static_cast<size_t>(a)].d >= o.leaf_continuity_length_m) {
+          behind = &pts.normal[leaf[states[static_cast<size_t>(a)].li]];
+          break;
+        }
     for (int lj : neighbours[item.li]) {
       const size_t sj = static_cast<size_t>(lj);
-      if (settled[sj]) continue;
+      if (pass ? settled(sj, item.region) : owner[sj] >= 0) continue;
       const size_t j = leaf[sj];
       if (out.whorl[j]) continue;
       if (std::abs(pts.normal[i].dot(pts.normal[j])) < cos_limit) continue;
-      queue.push({item.d + (pts.position[i] - pts.position[j]).norm(), sj, item.region});
+      const int turn = behind && std::abs(behind->dot(pts.normal[j])) < cos_continuity ? 1 : 0;
+      queue.push({item.turns + turn, item.d + (pts.position[i] - pts.position[j]).norm(), sj, item.region, self});
     }
   }
 

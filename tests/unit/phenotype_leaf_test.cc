@@ -206,6 +206,47 @@ TEST(PhenotypePlant, StemLeaning20DegreesWithLeaves) {
   EXPECT_NEAR(*r.phytomers[1].internode_length_m, 0.10, 0.006);
 }
 
+// Two blades on the same side that cross, as on the reconstructions: a steep lower blade (15 deg
+// from vertical) runs up past the base of a flatter one (50 deg) 8 cm above it, and the two
+// surfaces cross 3.6 cm out along the upper blade, 10.7 cm along the lower. With a millimetre of
+// noise, smoothed as phenotype smooths fused clouds, the normals turn gradually across the
+// crossing; the upper blade's seeds reach it first, and without the continuity test (leaves.
+// continuity_angle_deg, pass_through_m) its region takes the lower blade's outer part. With it,
+// the lower blade keeps its length; the upper one keeps the lower blade's points within about
+// 1.5 cm beyond the crossing (where the smoothed normals have not yet turned by the limit),
+// which bends its midrib there and lengthens it by 7-8 %, hence the wider tolerance.
+TEST(PhenotypePlant, CrossingSameSideBladesKeepTheirOwnLength) {
+  const double r = 0.006, lower_length = 0.30, upper_length = 0.20, width = 0.04, noise = 0.001, spacing = 0.0016;
+  PlantPoints p;
+  Sample(Stem(r, 0.40), spacing, noise, LabelValue(Label::kStem), 31, &p);
+  Sample(FlatLeaf(Eigen::Vector3d(r, 0, 0.05), 15, 0, lower_length, width), spacing, noise, LabelValue(Label::kLeaf), 32, &p);
+  Sample(FlatLeaf(Eigen::Vector3d(r, 0, 0.13), 50, 0, upper_length, width), spacing, noise, LabelValue(Label::kLeaf), 33, &p);
+  PhenotypeOptions o;
+  EstimateNormalsAndCurvature(p, o.normal_k, false);
+  ASSERT_GT(SmoothLeafSurface(p, o).moved, 0u);
+  EstimateNormalsAndCurvature(p, o.normal_k, true);
+
+  auto lengths = [&](const PhenotypeOptions& options) {
+    const PlantResult r = MeasurePlant(p, options, "test");
+    std::vector<double> out;
+    for (const auto& ph : r.phytomers) out.push_back(ph.leaf ? ph.leaf->length_m : 0.0);
+    return out;
+  };
+  ASSERT_GT(o.leaf_continuity_angle_deg, 0.0);
+  const std::vector<double> kept = lengths(o);
+  ASSERT_EQ(kept.size(), 2u);
+  EXPECT_NEAR(kept[0], lower_length, 0.05 * lower_length);
+  EXPECT_NEAR(kept[1], upper_length, 0.10 * upper_length);
+
+  PhenotypeOptions off = o;
+  off.leaf_continuity_angle_deg = 0;
+  off.leaf_pass_through_m = 0;
+  const std::vector<double> lost = lengths(off);
+  ASSERT_EQ(lost.size(), 2u);
+  EXPECT_LT(lost[0], 0.6 * lower_length) << "the upper blade's region takes the lower blade's outer part";
+  EXPECT_GT(lost[1], 1.3 * upper_length);
+}
+
 TEST(PhenotypePlant, StemWithoutLeavesHasNoNodesAndSaysSo) {
   const PlantResult r = MeasurePlant(Plant({}), PhenotypeOptions{}, "test");
   EXPECT_EQ(r.node_count, 0);
