@@ -44,7 +44,7 @@ struct PhenotypeOptions {
   double leaf_normal_angle_deg = 30;       // epsilon_th1: a neighbour joins when normals agree this well
   double leaf_curvature_max = 0.1;         // epsilon_th2: a member grows on only when flatter than this
   int leaf_min_points = 15;                // smaller regions are not leaves
-  double leaf_continuity_angle_deg = 15;   // a path may turn its normal by at most this over continuity_length_m (0: off)
+  double leaf_continuity_angle_deg = 15;   // a step turning the normal more than this over continuity_length_m is a turn (0: off)
   double leaf_continuity_length_m = 0.04;
   double leaf_pass_through_m = 0.08;       // a region may pass through this much of another's points (0: never)
   // normals, when labels.ply has none, and curvature
@@ -94,8 +94,9 @@ struct PhenotypeOptions {
     s.Add("leaves.curvature_max", &leaf_curvature_max, "a leaf member grows further only when its curvature is below this", InRange(0.0, 1.0 / 3.0));
     s.Add("leaves.min_points", &leaf_min_points, "smaller regions are not leaves", AtLeast(3));
     s.Add("leaves.continuity_angle_deg", &leaf_continuity_angle_deg,
-          "a region grows on only where the normal differs by less than this from the normal leaves.continuity_length_m "
-          "back along its path: a crossing blade is not followed (0: off)",
+          "a step whose normal differs by more than this from the normal leaves.continuity_length_m back along its path "
+          "counts as a turn; a point goes to the region reaching it with the fewest turns, so a crossing blade is not "
+          "followed (0: off)",
           InRange(0.0, 90.0));
     s.Add("leaves.continuity_length_m", &leaf_continuity_length_m,
           "how far back along a region's path leaves.continuity_angle_deg compares the normal", InRange(0.001, 0.2));
