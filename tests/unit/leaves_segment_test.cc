@@ -136,6 +136,18 @@ void PaintPlane(LeafFrame* f, const Eigen::Vector3d& p0, const Eigen::Vector3d& 
     }
 }
 
+// Pixels of leaf L lying more than tolerance_px on the other side of the hinge column from the
+// leaf's centroid: 0 when a crease split cut at the hinge.
+int PixelsAcrossHinge(const LeafResult& r, const LeafMeasure& L, int hinge_col, double tolerance_px) {
+  const bool left = L.u_px < hinge_col;
+  int n = 0;
+  for (int row = 0; row < r.instances.rows; ++row)
+    for (int col = 0; col < r.instances.cols; ++col)
+      if (r.instances.at<uint16_t>(row, col) == L.id &&
+          (left ? col > hinge_col + tolerance_px : col < hinge_col - tolerance_px))
+        ++n;
+  return n;
+}
 // Two leaves that touch with no depth step: a fronto-parallel 10 x 10 cm square at 1 m, and
 // a square of the same size hinged to its right edge and turned 45 degrees away from the camera
 // (a crease, continuous depth). Known answer: two leaves, split along the crease (column of the
@@ -158,12 +170,7 @@ TEST(LeavesNormalSplit, TouchingLeavesAtOneDepthAreSplitAtTheCrease) {
   constexpr double kCreaseTolerancePx = 4;   // the parts meet within this of the hinge column
   for (const auto& L : r.leaves) {
     EXPECT_NEAR(L.area_cm2, truth_cm2, kAreaTolerance * truth_cm2);
-    int wrong_side = 0;
-    const bool left = L.u_px < hinge_col;
-    for (int row = 0; row < 480; ++row)
-      for (int col = 0; col < 640; ++col)
-        if (r.instances.at<uint16_t>(row, col) == L.id && (left ? col > hinge_col + kCreaseTolerancePx : col < hinge_col - kCreaseTolerancePx)) ++wrong_side;
-    EXPECT_EQ(wrong_side, 0) << "leaf " << L.id;
+    EXPECT_EQ(PixelsAcrossHinge(r, L, hinge_col, kCreaseTolerancePx), 0) << "leaf " << L.id;
   }
 }
 
@@ -200,12 +207,7 @@ TEST(LeavesNormalSplit, NoisyCreaseIsSplitFlatNoisyLeafIsNot) {
   const int hinge_col = int(kCx);
   constexpr double kCreaseTolerancePx = 5;  // noisy normals: the parts meet within this of the hinge
   for (const auto& L : r.leaves) {
-    int wrong_side = 0;
-    const bool left = L.u_px < hinge_col;
-    for (int row = 0; row < 480; ++row)
-      for (int col = 0; col < 640; ++col)
-        if (r.instances.at<uint16_t>(row, col) == L.id && (left ? col > hinge_col + kCreaseTolerancePx : col < hinge_col - kCreaseTolerancePx)) ++wrong_side;
-    EXPECT_EQ(wrong_side, 0) << "leaf " << L.id;
+    EXPECT_EQ(PixelsAcrossHinge(r, L, hinge_col, kCreaseTolerancePx), 0) << "leaf " << L.id;
   }
   LeafFrame flat = Blank(2.0f);
   PaintPlane(&flat, hinge, Eigen::Vector3d(1, 0, 0), half, up, half);
