@@ -1,7 +1,7 @@
 phenopod_add_library(phenopod_segment
   SOURCES src/segment.cc src/features.cc src/global_feature.cc src/svm.cc src/crf.cc
           src/train.cc src/evaluate.cc
-          src/crop_cli.cc src/crop_evaluate.cc src/crop_features.cc src/crop_segment.cc src/crop_stage.cc src/crop_tracks.cc
+          src/crop_cli.cc src/crop_evaluate.cc src/crop_features.cc src/crop_regions.cc src/crop_segment.cc src/crop_stage.cc src/crop_tracks.cc
           src/leaves.cc src/leaves_mean_shift.cc src/leaves_stage.cc
   # libsvm first: PCL's libpcl_ml.so carries its own, incompatible copy of libsvm's symbols
   # (svm_train, svm_save_model, ... on a different struct svm_model); whichever library comes

@@ -11,6 +11,7 @@
 
 namespace phenopod::crop {
 
+
 // Calls remove(i) for every point i with in(i) whose region (the points with in() connected
 // through f's graph) has fewer than min_points points; remove(i) must make in(i) false. A search
 // stops as soon as its region is proven large enough: min_points found, or a point reached that

@@ -40,60 +40,67 @@ Mask Threshold(const Frame& fr, const Features& f, const Thresholds& t) {
 cv::Mat AsMat(const Frame& fr, Mask& m) { return cv::Mat(fr.height, fr.width, CV_8U, m.data()); }
 
 // Removes 8-connected 2-D regions under `min_px` (and, when max_mean_gi is given, those whose
-// mean G_I is higher).
+// mean G_I is higher). By runs (LabelRuns8): the sums per region in pixel order, as before.
 void FilterRegions2d(const Frame& fr, const Features& f, int min_px, double max_mean_gi, Mask* m) {
-  cv::Mat labels, stats, centroids;
-  const int count = cv::connectedComponentsWithStats(AsMat(fr, *m), labels, stats, centroids, 8, CV_32S);
-  std::vector<double> gi_sum(static_cast<size_t>(count), 0.0);
-  const int32_t* lab = labels.ptr<int32_t>(0);
-  if (max_mean_gi < 1e9)
-    for (size_t i = 0; i < m->size(); ++i)
-      if (lab[i]) gi_sum[static_cast<size_t>(lab[i])] += f.gi[i];  // the background's sum is not used
-  std::vector<uint8_t> keep(static_cast<size_t>(count), 1);
-  for (int c = 1; c < count; ++c) {
-    const int area = stats.at<int>(c, cv::CC_STAT_AREA);
-    keep[static_cast<size_t>(c)] = area >= min_px && (max_mean_gi >= 1e9 || gi_sum[static_cast<size_t>(c)] / area <= max_mean_gi);
+  thread_local Runs runs;
+  thread_local std::vector<int32_t> area;
+  thread_local std::vector<double> gi_sum;
+  thread_local std::vector<uint8_t> keep;
+  LabelRuns8(m->data(), fr.width, fr.height, &runs);
+  const size_t count = static_cast<size_t>(runs.count);
+  area.assign(count, 0);
+  gi_sum.assign(count, 0.0);
+  const float* __restrict gi = f.gi.data();
+  const bool mean_rule = max_mean_gi < 1e9;
+  for (size_t k = 0; k < runs.size(); ++k) {
+    const size_t c = static_cast<size_t>(runs.label[k]);
+    area[c] += runs.end[k] - runs.begin[k];
+    if (mean_rule) {
+      double sum = gi_sum[c];
+      for (int32_t i = runs.begin[k]; i < runs.end[k]; ++i) sum += gi[i];
+      gi_sum[c] = sum;
+    }
   }
-  for (size_t i = 0; i < m->size(); ++i)
-    if ((*m)[i]) (*m)[i] = keep[static_cast<size_t>(lab[i])];
+  keep.assign(count, 1);
+  for (size_t c = 1; c < count; ++c) keep[c] = area[c] >= min_px && (!mean_rule || gi_sum[c] / area[c] <= max_mean_gi);
+  uint8_t* mask = m->data();
+  for (size_t k = 0; k < runs.size(); ++k)
+    if (!keep[static_cast<size_t>(runs.label[k])]) std::fill(mask + runs.begin[k], mask + runs.end[k], 0);
 }
 
 // Removes 8-connected 2-D regions whose median G_I or G_z is above the bound (0: no bound).
+// The median of a region's n values (the element at n / 2 in sorted order) is above a bound
+// exactly when at most n / 2 of them are at or below it, so counts decide, without gathering
+// and selecting (nth_element was ~2.5 % of a green-bean frame, perf).
 void FilterRegionsMedian(const Frame& fr, const Features& f, double max_gi, double max_gz, Mask* m) {
-  cv::Mat labels;
-  const int count = cv::connectedComponents(AsMat(fr, *m), labels, 8, CV_32S);
+  thread_local Runs runs;
+  thread_local std::vector<int32_t> size, gi_low, gz_low;
+  LabelRuns8(m->data(), fr.width, fr.height, &runs);
+  const size_t count = static_cast<size_t>(runs.count);
   if (count <= 1) return;
-  const int32_t* lab = labels.ptr<int32_t>(0);
-  // The gradients of each region in one array, grouped by region (a counting sort).
-  thread_local std::vector<int32_t> offset;
-  thread_local std::vector<float> gi, gz;
-  offset.assign(static_cast<size_t>(count) + 1, 0);
-  for (size_t i = 0; i < m->size(); ++i) ++offset[static_cast<size_t>(lab[i]) + 1];
-  offset[1] = 0;  // the background is not gathered
-  for (size_t c = 1; c <= static_cast<size_t>(count); ++c) offset[c] += offset[c - 1];
-  gi.resize(static_cast<size_t>(offset[static_cast<size_t>(count)]));
-  gz.resize(gi.size());
-  {
-    std::vector<int32_t> fill(offset.begin(), offset.end() - 1);
-    for (size_t i = 0; i < m->size(); ++i)
-      if (lab[i] > 0) {
-        const size_t k = static_cast<size_t>(fill[static_cast<size_t>(lab[i])]++);
-        gi[k] = f.gi[i];
-        gz[k] = f.gz[i];
-      }
+  size.assign(count, 0);
+  gi_low.assign(count, 0);
+  gz_low.assign(count, 0);
+  const float* __restrict gi = f.gi.data();
+  const float* __restrict gz = f.gz.data();
+  for (size_t k = 0; k < runs.size(); ++k) {
+    const size_t c = static_cast<size_t>(runs.label[k]);
+    int32_t low_i = 0, low_z = 0;
+    for (int32_t i = runs.begin[k]; i < runs.end[k]; ++i) {
+      low_i += gi[i] <= max_gi;
+      low_z += gz[i] <= max_gz;
+    }
+    size[c] += runs.end[k] - runs.begin[k];
+    gi_low[c] += low_i;
+    gz_low[c] += low_z;
   }
-  auto median = [](std::vector<float>& v, int32_t a, int32_t b) {
-    const auto first = v.begin() + a, mid = first + (b - a) / 2;
-    std::nth_element(first, mid, v.begin() + b);
-    return *mid;
-  };
-  std::vector<uint8_t> keep(static_cast<size_t>(count), 1);
-  for (size_t c = 1; c < static_cast<size_t>(count); ++c) {
-    const int32_t a = offset[c], b = offset[c + 1];
-    keep[c] = !((max_gi > 0 && median(gi, a, b) > max_gi) || (max_gz > 0 && median(gz, a, b) > max_gz));
+  uint8_t* mask = m->data();
+  for (size_t k = 0; k < runs.size(); ++k) {
+    const size_t c = static_cast<size_t>(runs.label[k]);
+    const int32_t mid = size[c] / 2;
+    const bool drop = (max_gi > 0 && gi_low[c] <= mid) || (max_gz > 0 && gz_low[c] <= mid);
+    if (drop) std::fill(mask + runs.begin[k], mask + runs.end[k], 0);
   }
-  for (size_t i = 0; i < m->size(); ++i)
-    if ((*m)[i]) (*m)[i] = keep[static_cast<size_t>(lab[i])];
 }
 
 // Adds to `m` every 3-D neighbour that `allowed` accepts, repeatedly: until nothing changes
@@ -367,24 +374,32 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
   if (crop == Crop::kBroccoli && o.broccoli.min_plant_area_cm2 > 0) {
     // Ours, not the paper's: a broccoli plant is big; a crop component whose top-view area is
     // under min_plant_area_cm2 and that the left/right image edge does not cut is a weed.
-    cv::Mat lab, stats, centroids;
-    const int count = cv::connectedComponentsWithStats(cv::Mat(fr.height, fr.width, CV_8U, crop_mask.data()), lab, stats, centroids, 8, CV_32S);
-    std::vector<double> area(static_cast<size_t>(count), 0.0);
+    // By runs (LabelRuns8), the areas summed in pixel order as before.
+    thread_local Runs runs;
+    thread_local std::vector<double> area;
+    thread_local std::vector<uint8_t> cut;
+    LabelRuns8(crop_mask.data(), fr.width, fr.height, &runs);
+    const size_t count = static_cast<size_t>(runs.count);
+    area.assign(count, 0.0);
+    cut.assign(count, 0);
     const double f_px = f.focal_px > 0 ? f.focal_px : 223.0;
     const Eigen::Vector3f up(m(2, 0), m(2, 1), m(2, 2));
-    const int32_t* l = lab.ptr<int32_t>(0);
-    for (size_t i = 0; i < n; ++i) {
-      if (!l[i]) continue;
-      const Eigen::Vector3f p(fr.x[i], fr.y[i], fr.z[i]);
-      const double denom = std::max(std::abs(static_cast<double>(p.dot(up))), 0.2 * p.norm());
-      area[static_cast<size_t>(l[i])] += (p.z() / f_px) * (p.z() / f_px) * p.z() / denom;
+    const int w = fr.width;
+    for (size_t k = 0; k < runs.size(); ++k) {
+      const size_t c = static_cast<size_t>(runs.label[k]);
+      const int32_t b = runs.begin[k], e = runs.end[k];
+      cut[c] |= static_cast<uint8_t>(b % w == 0 || (e - 1) % w == w - 1);
+      double sum = area[c];
+      for (int32_t i = b; i < e; ++i) {
+        const Eigen::Vector3f p(fr.x[static_cast<size_t>(i)], fr.y[static_cast<size_t>(i)], fr.z[static_cast<size_t>(i)]);
+        const double denom = std::max(std::abs(static_cast<double>(p.dot(up))), 0.2 * p.norm());
+        sum += (p.z() / f_px) * (p.z() / f_px) * p.z() / denom;
+      }
+      area[c] = sum;
     }
-    for (size_t i = 0; i < n; ++i) {
-      const int c = l[i];
-      if (!c) continue;
-      const int left = stats.at<int>(c, cv::CC_STAT_LEFT), width = stats.at<int>(c, cv::CC_STAT_WIDTH);
-      const bool cut = left == 0 || left + width >= fr.width;
-      if (!cut && area[static_cast<size_t>(c)] * 1e4 < o.broccoli.min_plant_area_cm2) crop_mask[i] = 0;
+    for (size_t k = 0; k < runs.size(); ++k) {
+      const size_t c = static_cast<size_t>(runs.label[k]);
+      if (!cut[c] && area[c] * 1e4 < o.broccoli.min_plant_area_cm2) std::fill(crop_mask.data() + runs.begin[k], crop_mask.data() + runs.end[k], 0);
     }
   }
   r.labels.resize(n);

@@ -6,6 +6,7 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <opencv2/imgproc.hpp>
 
 #include "phenopod/segment/crop.h"
 #include "phenopod/simulate/random.h"
@@ -222,6 +223,57 @@ TEST(CropFeatures, BadFramesNameTheFileAndTheProblem) {
   EXPECT_TRUE(test::FailsWithInputError([&] { FrameFromCloud(c, file, o); }, file, {"NaN or zero everywhere"}));
   c.fields.assign(4, std::vector<double>(c.size(), 0.0));
   EXPECT_TRUE(test::FailsWithInputError([&] { FrameFromCloud(c, file, o); }, file, {"NaN or zero everywhere"}));
+}
+
+}  // namespace
+}  // namespace phenopod::crop
+
+namespace phenopod::crop {
+namespace {
+
+// LabelRuns8 against OpenCV's 8-connected labelling: the same components, numbered by their
+// first pixel in raster order; on random masks of every density and on blobs.
+TEST(CropRegions, RunLabellingEqualsOpenCvComponents) {
+  sim::Rng rng(17);
+  for (int trial = 0; trial < 60; ++trial) {
+    const int w = trial % 3 == 0 ? kW : 5 + trial, h = trial % 3 == 0 ? kH : 3 + trial / 2;
+    std::vector<uint8_t> mask(static_cast<size_t>(w) * h);
+    const double density = (trial % 10) / 10.0 + 0.05;
+    if (trial % 2) {
+      for (auto& m : mask) m = rng.Uniform() < density;
+    } else {  // discs, touching and not
+      std::fill(mask.begin(), mask.end(), 0);
+      for (int d = 0; d < 12; ++d) {
+        const double cu = rng.Uniform() * w, cv = rng.Uniform() * h, r = 1 + rng.Uniform() * 6;
+        for (int v = 0; v < h; ++v)
+          for (int u = 0; u < w; ++u)
+            if ((u - cu) * (u - cu) + (v - cv) * (v - cv) <= r * r) mask[static_cast<size_t>(v) * w + u] = 1;
+      }
+    }
+    cv::Mat ref;
+    const int count = cv::connectedComponents(cv::Mat(h, w, CV_8U, mask.data()), ref, 8, CV_32S);
+    Runs runs;
+    LabelRuns8(mask.data(), w, h, &runs);
+    ASSERT_EQ(runs.count, count) << "trial " << trial;
+    std::vector<int32_t> ours(mask.size(), 0);
+    for (size_t k = 0; k < runs.size(); ++k)
+      for (int32_t i = runs.begin[k]; i < runs.end[k]; ++i) ours[static_cast<size_t>(i)] = runs.label[k];
+    // The same partition, and components numbered in the order of their first pixel.
+    std::vector<int32_t> to_ref(static_cast<size_t>(count), -1), to_ours(static_cast<size_t>(count), -1);
+    int32_t next = 1;
+    for (size_t i = 0; i < mask.size(); ++i) {
+      const int32_t a = ours[i], b = ref.ptr<int32_t>(0)[i];
+      ASSERT_EQ(a == 0, b == 0) << "trial " << trial << " pixel " << i;
+      if (!a) continue;
+      if (to_ref[static_cast<size_t>(a)] < 0) {
+        ASSERT_EQ(a, next++) << "trial " << trial;
+        ASSERT_LT(to_ours[static_cast<size_t>(b)], 0) << "trial " << trial;
+        to_ref[static_cast<size_t>(a)] = b;
+        to_ours[static_cast<size_t>(b)] = a;
+      }
+      ASSERT_EQ(to_ref[static_cast<size_t>(a)], b) << "trial " << trial << " pixel " << i;
+    }
+  }
 }
 
 }  // namespace

@@ -176,6 +176,21 @@ enum class CropSimd { kAuto, kBaseline };
 void SetCropSimd(CropSimd simd);
 bool CropUsesAvx2();  // the choice in force
 
+// 8-connected components of a W x H mask as horizontal runs, in raster order. Ours instead of
+// cv::connectedComponents(WithStats): the crop steps need per-component sums and tests, not a
+// label image, and OpenCV's labelling with statistics of a 176x144 frame was ~0.1 ms a call
+// (perf: 6-7 % of a green-bean frame for three calls). Components are numbered 1..count-1 by
+// their first pixel in raster order (0 is the background, as OpenCV counts); a component's
+// pixels in raster order are its runs in order, so per-component sums accumulate in the same
+// order as a loop over the pixels.
+struct Runs {
+  std::vector<int32_t> begin, end;  // pixel indices [begin, end) of each run, in raster order
+  std::vector<int32_t> label;       // each run's component, 1..count-1
+  int count = 1;                    // components + 1
+  size_t size() const { return begin.size(); }
+};
+void LabelRuns8(const uint8_t* mask, int w, int h, Runs* runs);
+
 // Per-step times of one frame, milliseconds.
 struct StepTimes {
   // curvature: heights above ground, the crop candidates and delta where a rule needs it (ours;
