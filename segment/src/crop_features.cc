@@ -186,8 +186,14 @@ struct Moments {
   }
 };
 
-// delta from the moments of the offsets of n neighbours (the point itself is the origin).
-float Curvature(const Moments& m, int n) {
+// The characteristic polynomial q(l) = l^3 - p2 l^2 + p1 l - p0 of the covariance of n
+// neighbours' offsets (the point itself is the origin), and its trace; false when the trace is
+// not positive (delta is then 0).
+struct CharPoly {
+  double p2, p1, p0;
+  float trace;
+};
+bool Polynomial(const Moments& m, int n, CharPoly* out) {
   const float k = static_cast<float>(n + 1);
   const float mx = m.sx / k, my = m.sy / k, mz = m.sz / k;
   Eigen::Matrix3f c;
@@ -197,26 +203,75 @@ float Curvature(const Moments& m, int n) {
   c(1, 1) = m.syy / k - my * my;
   c(1, 2) = c(2, 1) = m.syz / k - my * mz;
   c(2, 2) = m.szz / k - mz * mz;
-  const float trace = c.trace();
-  if (!(trace > 0)) return 0.0f;
-  // The smallest eigenvalue is the smallest root of q(l) = det(l I - C) = l^3 - p2 l^2 + p1 l - p0.
-  // On [0, l_min] q is increasing and concave (q'' = 6 l - 2 trace < 0 there), so Newton's
-  // method from 0 climbs to l_min without overshooting. Ours instead of Eigen's closed form
-  // (computeDirect: acos, cos, sin per point), which was the largest cost of the feature step;
-  // in double, it agrees with Eigen's float result to ~1e-7 (tests compare against PCL's).
+  out->trace = c.trace();
+  if (!(out->trace > 0)) return false;
   const double a = c(0, 0), b = c(1, 1), e = c(2, 2), d = c(0, 1), g = c(0, 2), h = c(1, 2);
-  const double p2 = a + b + e;
-  const double p1 = a * b + a * e + b * e - d * d - g * g - h * h;
-  const double p0 = a * b * e + 2 * d * g * h - a * h * h - b * g * g - e * d * d;
+  out->p2 = a + b + e;
+  out->p1 = a * b + a * e + b * e - d * d - g * g - h * h;
+  out->p0 = a * b * e + 2 * d * g * h - a * h * h - b * g * g - e * d * d;
+  return true;
+}
+
+// The smallest eigenvalue is the smallest root of q(l) = det(l I - C). On [0, l_min] q is
+// increasing and concave (q'' = 6 l - 2 trace < 0 there), so Newton's method from 0 climbs to
+// l_min without overshooting. Ours instead of Eigen's closed form (computeDirect: acos, cos, sin
+// per point), which was the largest cost of the feature step; in double, it agrees with Eigen's
+// float result to ~1e-7 (tests compare against PCL's).
+constexpr int kNewtonIterations = 60;
+double SmallestRoot(const CharPoly& c) {
   double l = 0;
-  for (int it = 0; it < 60; ++it) {
-    const double q = ((l - p2) * l + p1) * l - p0, dq = (3 * l - 2 * p2) * l + p1;
+  for (int it = 0; it < kNewtonIterations; ++it) {
+    const double q = ((l - c.p2) * l + c.p1) * l - c.p0, dq = (3 * l - 2 * c.p2) * l + c.p1;
     if (!(dq > 0)) break;
     const double step = -q / dq;
-    if (!(step > 1e-10 * p2)) break;
+    if (!(step > 1e-10 * c.p2)) break;
     l += step;
   }
-  return static_cast<float>(std::max(0.0, l) / trace);
+  return l;
+}
+
+float DeltaOf(double l, float trace) { return static_cast<float>(std::max(0.0, l) / trace); }
+
+// delta from the moments of the offsets of n neighbours.
+float Curvature(const Moments& m, int n) {
+  CharPoly c;
+  if (!Polynomial(m, n, &c)) return 0.0f;
+  return DeltaOf(SmallestRoot(c), c.trace);
+}
+
+// SmallestRoot of eight polynomials at once (AVX2, two vectors of four in flight to hide the
+// division's latency): each lane does the same double operations as SmallestRoot and stops
+// where it would, so the roots are the same bits. The per-point Newton loop in double was the
+// largest cost of delta (perf).
+__attribute__((target("avx2"))) void SmallestRootsAvx2(const double* p2, const double* p1, const double* p0, size_t count, double* roots) {
+  const __m256d three = _mm256_set1_pd(3.0), two = _mm256_set1_pd(2.0), tiny = _mm256_set1_pd(1e-10), zero = _mm256_setzero_pd();
+  const __m256d sign = _mm256_set1_pd(-0.0);
+  size_t e = 0;
+  for (; e + 8 <= count; e += 8) {
+    __m256d c2[2], c1[2], c0[2], l[2], active[2];
+    for (int h = 0; h < 2; ++h) {
+      c2[h] = _mm256_loadu_pd(p2 + e + 4 * h);
+      c1[h] = _mm256_loadu_pd(p1 + e + 4 * h);
+      c0[h] = _mm256_loadu_pd(p0 + e + 4 * h);
+      l[h] = zero;
+      active[h] = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
+    }
+    for (int it = 0; it < kNewtonIterations; ++it) {
+      for (int h = 0; h < 2; ++h) {
+        const __m256d q = _mm256_sub_pd(_mm256_mul_pd(_mm256_add_pd(_mm256_mul_pd(_mm256_sub_pd(l[h], c2[h]), l[h]), c1[h]), l[h]), c0[h]);
+        const __m256d dq = _mm256_add_pd(_mm256_mul_pd(_mm256_sub_pd(_mm256_mul_pd(three, l[h]), _mm256_mul_pd(two, c2[h])), l[h]), c1[h]);
+        const __m256d step = _mm256_div_pd(_mm256_xor_pd(q, sign), dq);
+        const __m256d go = _mm256_and_pd(active[h], _mm256_and_pd(_mm256_cmp_pd(dq, zero, _CMP_GT_OQ),
+                                                                   _mm256_cmp_pd(step, _mm256_mul_pd(tiny, c2[h]), _CMP_GT_OQ)));
+        l[h] = _mm256_blendv_pd(l[h], _mm256_add_pd(l[h], step), go);
+        active[h] = go;
+      }
+      if (_mm256_testz_pd(active[0], active[0]) && _mm256_testz_pd(active[1], active[1])) break;
+    }
+    _mm256_storeu_pd(roots + e, l[0]);
+    _mm256_storeu_pd(roots + e + 4, l[1]);
+  }
+  for (; e < count; ++e) roots[e] = SmallestRoot(CharPoly{p2[e], p1[e], p0[e], 0.0f});
 }
 
 void FinishFeatures(const Frame& fr, const CropOptions& o, const std::vector<Moments>& moments,
@@ -538,8 +593,55 @@ void ComputeNeighbours(const Frame& fr, const CropOptions& o, Features* f, bool 
 }
 
 void ComputeCurvature(const Frame& fr, const CropOptions& o, const std::vector<uint8_t>& wanted, Features* f) {
-  for (size_t i = 0; i < fr.size(); ++i)
-    if (wanted[i]) f->curvature[i] = PointCurvature(fr, o, *f, i);
+  if (!CropUsesAvx2()) {
+    for (size_t i = 0; i < fr.size(); ++i)
+      if (wanted[i]) f->curvature[i] = PointCurvature(fr, o, *f, i);
+    return;
+  }
+  // The polynomials of the wanted points (moments in list order, as PointCurvature), then
+  // their roots eight at a time (SmallestRootsAvx2): the same values. In chunks that stay in
+  // L1: whole-frame arrays of them pushed the neighbour graph out of L2, and the crop steps'
+  // growing, which reads it next, slowed down by more than the roots gained (bench-tof).
+  constexpr size_t kChunk = 128;
+  alignas(32) double p2[kChunk] = {}, p1[kChunk] = {}, p0[kChunk] = {}, roots[kChunk];
+  float traces[kChunk];
+  int32_t points[kChunk];
+  size_t count = 0;
+  const size_t n = fr.size();
+  const float* __restrict X = fr.x.data();
+  const float* __restrict Y = fr.y.data();
+  const float* __restrict Z = fr.z.data();
+  const int32_t* __restrict start = f->start.data();
+  const int32_t* __restrict adj = f->adj.data();
+  float* __restrict curvature = f->curvature.data();
+  auto flush = [&] {
+    SmallestRootsAvx2(p2, p1, p0, count, roots);
+    for (size_t e = 0; e < count; ++e) curvature[static_cast<size_t>(points[e])] = DeltaOf(roots[e], traces[e]);
+    count = 0;
+  };
+  for (size_t i = 0; i < n; ++i) {
+    if (!wanted[i]) continue;
+    const int cnt = start[i + 1] - start[i];
+    if (!fr.valid[i] || cnt < o.curvature_min_neighbours) {
+      curvature[i] = std::numeric_limits<float>::quiet_NaN();
+      continue;
+    }
+    Moments m;
+    const float px = X[i], py = Y[i], pz = Z[i];
+    for (int32_t e = start[i]; e < start[i + 1]; ++e) {
+      const size_t j = static_cast<size_t>(adj[e]);
+      m.Add(X[j] - px, Y[j] - py, Z[j] - pz);
+    }
+    CharPoly c;
+    if (!Polynomial(m, cnt, &c)) {
+      curvature[i] = 0.0f;
+      continue;
+    }
+    points[count] = static_cast<int32_t>(i);
+    p2[count] = c.p2, p1[count] = c.p1, p0[count] = c.p0, traces[count] = c.trace;
+    if (++count == kChunk) flush();
+  }
+  flush();
 }
 
 void ComputeNeighboursPcl(const Frame& fr, const CropOptions& o, Features* f) {

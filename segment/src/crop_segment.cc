@@ -19,21 +19,51 @@ using Mask = std::vector<uint8_t>;
 
 size_t Count(const Mask& m) { return static_cast<size_t>(std::count(m.begin(), m.end(), 1)); }
 
-// The rules combined with & instead of && (no branch per rule; the same result): the threshold
-// and wanted-pixel passes mispredicted on every rule. Measured with the other branchless passes
-// below (bench-tof, same run): heights and wanted pixels 0.20 -> 0.12 ms per frame (broccoli),
-// 0.77 -> 0.56 ms (green bean, with delta).
-bool PassesBesidesCurvature(const Thresholds& t, const Features& f, size_t i) {
-  return (f.gz[i] <= t.max_gz) & (f.gi[i] <= t.max_gi) & (f.nc[i] >= t.min_nc) & (f.api[i] >= t.min_api);
+// A rule set's bounds as floats that decide every float feature exactly as the double bound
+// does: x <= d exactly when x <= the largest float not above d (x >= d: the smallest float not
+// below d); NaN fails both. So the passes below compare in float, and vectorize.
+struct FloatRules {
+  float max_gz, max_gi, max_curvature, min_api;
+  int32_t min_nc;
+  bool curvature_rule;  // a curvature rule needs a defined delta (NaN fails); 1.0 means no rule
+};
+
+float FloatAtMost(double d) {
+  float f = static_cast<float>(d);
+  if (static_cast<double>(f) > d) f = std::nextafter(f, -std::numeric_limits<float>::infinity());
+  return f;
+}
+float FloatAtLeast(double d) {
+  float f = static_cast<float>(d);
+  if (static_cast<double>(f) < d) f = std::nextafter(f, std::numeric_limits<float>::infinity());
+  return f;
+}
+FloatRules Rules(const Thresholds& t) {
+  return {FloatAtMost(t.max_gz), FloatAtMost(t.max_gi), FloatAtMost(t.max_curvature), FloatAtLeast(t.min_api), t.min_nc, t.max_curvature < 1.0};
+}
+
+// out[i] = the pixel is valid and passes the rules, the curvature rule only `with_curvature`.
+// Branchless (& instead of &&: the rules mispredicted) over restrict pointers (a byte store
+// may alias anything, so through the vectors every pointer was reloaded per pixel; perf).
+void PassRules(const Frame& fr, const Features& f, const FloatRules& r, bool with_curvature, uint8_t* __restrict out) {
+  const size_t n = fr.size();
+  const uint8_t* __restrict valid = fr.valid.data();
+  const float* __restrict gz = f.gz.data();
+  const float* __restrict gi = f.gi.data();
+  const float* __restrict api = f.api.data();
+  const float* __restrict curvature = f.curvature.data();
+  const uint16_t* __restrict nc = f.nc.data();
+  const float max_gz = r.max_gz, max_gi = r.max_gi, min_api = r.min_api, max_curvature = r.max_curvature;
+  const int32_t min_nc = r.min_nc;
+  const bool no_curvature = !(with_curvature && r.curvature_rule);
+  for (size_t i = 0; i < n; ++i)
+    out[i] = static_cast<uint8_t>((valid[i] != 0) & (gz[i] <= max_gz) & (gi[i] <= max_gi) & (static_cast<int32_t>(nc[i]) >= min_nc) &
+                                  (api[i] >= min_api) & (no_curvature | (curvature[i] <= max_curvature)));
 }
 
 Mask Threshold(const Frame& fr, const Features& f, const Thresholds& t) {
-  Mask m(fr.size(), 0);
-  // A curvature rule needs a defined delta (the paper: points without enough neighbours have
-  // no valid curvature, NaN fails); 1.0 means no rule. Without branches, as above.
-  const bool curvature_rule = t.max_curvature < 1.0;
-  for (size_t i = 0; i < m.size(); ++i)
-    m[i] = (fr.valid[i] != 0) & PassesBesidesCurvature(t, f, i) & (!curvature_rule | (f.curvature[i] <= t.max_curvature));
+  Mask m(fr.size());
+  PassRules(fr, f, Rules(t), true, m.data());
   return m;
 }
 
@@ -341,7 +371,7 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
   height_mm.assign(n, 0.0f);
   const Eigen::Matrix4f m = world_from_camera.cast<float>();
   // Computed everywhere and selected (no branch on the valid mask, which mispredicts; the
-  // invalid pixels' values are discarded). Measurably faster, see PassesBesidesCurvature.
+  // invalid pixels' values are discarded). Measurably faster, see PassRules.
   const float m20 = m(2, 0), m21 = m(2, 1), m22 = m(2, 2), m23 = m(2, 3);
   const float nan = std::numeric_limits<float>::quiet_NaN();
   for (size_t i = 0; i < n; ++i) {
@@ -359,11 +389,17 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
   const Thresholds* sets[2] = {crop == Crop::kBroccoli ? &o.broccoli.s1 : &o.greenbean.s1,
                                crop == Crop::kBroccoli ? &o.broccoli.s2 : &o.greenbean.s2};
   if (!pcl_baseline && (sets[0]->max_curvature < 1.0 || sets[1]->max_curvature < 1.0)) {
-    thread_local std::vector<uint8_t> wanted;
-    wanted.assign(n, 0);
-    const bool rule[2] = {sets[0]->max_curvature < 1.0, sets[1]->max_curvature < 1.0};
-    for (size_t i = 0; i < n; ++i)
-      wanted[i] = (fr.valid[i] != 0) & ((rule[0] & PassesBesidesCurvature(*sets[0], f, i)) | (rule[1] & PassesBesidesCurvature(*sets[1], f, i)));
+    thread_local std::vector<uint8_t> wanted, other;
+    wanted.resize(n);
+    other.resize(n);
+    const FloatRules rules[2] = {Rules(*sets[0]), Rules(*sets[1])};
+    // A set without a curvature rule asks for no delta.
+    if (rules[0].curvature_rule) PassRules(fr, f, rules[0], false, wanted.data());
+    else std::fill(wanted.begin(), wanted.end(), 0);
+    if (rules[1].curvature_rule) {
+      PassRules(fr, f, rules[1], false, other.data());
+      for (size_t i = 0; i < n; ++i) wanted[i] |= other[i];
+    }
     ComputeCurvature(fr, o, wanted, &f);
   }
   const auto t4c = Clock::now();
