@@ -224,6 +224,36 @@ double TopViewArea(const Frame& fr, size_t i, const Eigen::Vector3f& up_cam, dou
   return s * s * p.z() / denom;
 }
 
+namespace {
+
+// TopViewArea of count points (camera frame, SoA), four at a time with AVX2: the same float
+// and double operations in the same order (Eigen's dot and norm of a 3-vector sum as
+// a + (b + c)), so the same terms. The scalar calls were ~3.5 % of a green-bean frame (perf).
+__attribute__((target("avx2"))) void TopViewAreasAvx2(const float* x, const float* y, const float* z, size_t count, const Eigen::Vector3f& up,
+                                                      double focal_px, double* out) {
+  const __m128 ux = _mm_set1_ps(up.x()), uy = _mm_set1_ps(up.y()), uz = _mm_set1_ps(up.z());
+  const __m256d abs_mask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL)), fifth = _mm256_set1_pd(0.2),
+                focal = _mm256_set1_pd(focal_px);
+  size_t e = 0;
+  for (; e + 4 <= count; e += 4) {
+    const __m128 px = _mm_loadu_ps(x + e), py = _mm_loadu_ps(y + e), pz = _mm_loadu_ps(z + e);
+    const __m128 dot = _mm_add_ps(_mm_mul_ps(px, ux), _mm_add_ps(_mm_mul_ps(py, uy), _mm_mul_ps(pz, uz)));
+    const __m128 norm = _mm_sqrt_ps(_mm_add_ps(_mm_mul_ps(px, px), _mm_add_ps(_mm_mul_ps(py, py), _mm_mul_ps(pz, pz))));
+    const __m256d a = _mm256_and_pd(_mm256_cvtps_pd(dot), abs_mask), b = _mm256_mul_pd(fifth, _mm256_cvtps_pd(norm));
+    const __m256d denom = _mm256_blendv_pd(a, b, _mm256_cmp_pd(a, b, _CMP_LT_OQ));  // std::max(a, b)
+    const __m256d zd = _mm256_cvtps_pd(pz), sd = _mm256_div_pd(zd, focal);
+    _mm256_storeu_pd(out + e, _mm256_div_pd(_mm256_mul_pd(_mm256_mul_pd(sd, sd), zd), denom));
+  }
+  for (; e < count; ++e) {
+    const Eigen::Vector3f p(x[e], y[e], z[e]);
+    const double denom = std::max(std::abs(static_cast<double>(p.dot(up))), 0.2 * p.norm());
+    const double sc = p.z() / focal_px;
+    out[e] = sc * sc * p.z() / denom;
+  }
+}
+
+}  // namespace
+
 TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const PinholeIntrinsics& k, const CropOptions& o) {
   TrackSummary summary;
   const double min_area_cm2 = crop == Crop::kBroccoli ? o.broccoli.min_track_area_cm2 : 0.0;
@@ -233,11 +263,16 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
   const size_t nf = pass.size();
   std::vector<FrameComponents> fc(nf);
   std::vector<int> base(nf + 1, 0);  // global node id = base[frame] + comp
+  const bool avx2 = CropUsesAvx2();
   // The per-pixel loops below read and write through local restrict pointers, without branches
   // on the labels: through the vectors, every uint8_t store made the compiler reload the frame's
   // size and data pointers (a char may alias them), and the label tests mispredicted (perf).
+  // Components by runs (LabelRuns8: OpenCV's components, numbered the same way, by their first
+  // pixel), their pixels in pixel order straight from the runs.
   std::vector<uint8_t> crop_px;
-  std::vector<int32_t> offset, order;
+  Runs runs;
+  std::vector<int32_t> size, renumber;
+  std::vector<double> terms;
   for (size_t f = 0; f < nf; ++f) {
     const Frame& fr = *pass[f].frame;
     const size_t n = fr.size();
@@ -247,40 +282,50 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
       uint8_t* __restrict cp = crop_px.data();
       for (size_t i = 0; i < n; ++i) cp[i] = labels[i] == 6;
     }
-    cv::Mat lab;
-    const int count = cv::connectedComponents(cv::Mat(fr.height, fr.width, CV_8U, crop_px.data()), lab, 8, CV_32S);
-    int32_t* __restrict l = lab.ptr<int32_t>(0);
-    // Each component's pixels in pixel order, by a counting sort (was a push_back per pixel).
-    offset.assign(static_cast<size_t>(count) + 1, 0);
-    for (size_t i = 0; i < n; ++i) ++offset[static_cast<size_t>(l[i]) + 1];
-    for (size_t c = 1; c <= static_cast<size_t>(count); ++c) offset[c] += offset[c - 1];
-    order.resize(n);
-    {
-      std::vector<int32_t> fill(offset.begin(), offset.end() - 1);
-      for (size_t i = 0; i < n; ++i) order[static_cast<size_t>(fill[static_cast<size_t>(l[i])]++)] = static_cast<int32_t>(i);
+    LabelRuns8(crop_px.data(), fr.width, fr.height, &runs);
+    const size_t count = static_cast<size_t>(runs.count);
+    size.assign(count, 0);
+    for (size_t q = 0; q < runs.size(); ++q) size[static_cast<size_t>(runs.label[q])] += runs.end[q] - runs.begin[q];
+    renumber.assign(count, 0);
+    std::vector<Component>& comps = fc[f].comps;
+    for (size_t c = 1; c < count; ++c) {
+      if (static_cast<double>(size[c]) < o.min_detection_px) continue;
+      comps.emplace_back();
+      comps.back().pixels.reserve(static_cast<size_t>(size[c]));
+      renumber[c] = static_cast<int32_t>(comps.size());
     }
-    std::vector<int32_t> renumber(static_cast<size_t>(count), 0);
+    cv::Mat lab(fr.height, fr.width, CV_32S, cv::Scalar(0));
+    int32_t* __restrict l = lab.ptr<int32_t>(0);
+    for (size_t q = 0; q < runs.size(); ++q) {
+      const int32_t id = renumber[static_cast<size_t>(runs.label[q])];
+      if (!id) continue;
+      std::vector<int32_t>& px = comps[static_cast<size_t>(id) - 1].pixels;
+      for (int32_t i = runs.begin[q]; i < runs.end[q]; ++i) {
+        l[i] = id;
+        px.push_back(i);
+      }
+    }
     const Eigen::Vector3f up = pass[f].pose.topLeftCorner<3, 3>().row(2).transpose().cast<float>();
-    for (int c = 1; c < count; ++c) {
-      const size_t a = static_cast<size_t>(offset[static_cast<size_t>(c)]), b = static_cast<size_t>(offset[static_cast<size_t>(c) + 1]);
-      if (static_cast<double>(b - a) < o.min_detection_px) continue;
-      Component comp;
-      comp.pixels.assign(order.begin() + static_cast<long>(a), order.begin() + static_cast<long>(b));
-      for (int32_t i : comp.pixels) comp.area_m2 += TopViewArea(fr, static_cast<size_t>(i), up, k.fx);
-      comp.x.resize(comp.pixels.size()), comp.y.resize(comp.pixels.size()), comp.z.resize(comp.pixels.size());
-      for (size_t e = 0; e < comp.pixels.size(); ++e) {
+    for (Component& comp : comps) {
+      const size_t m = comp.pixels.size();
+      comp.x.resize(m), comp.y.resize(m), comp.z.resize(m);
+      for (size_t e = 0; e < m; ++e) {
         const size_t i = static_cast<size_t>(comp.pixels[e]);
         comp.x[e] = fr.x[i];
         comp.y[e] = fr.y[i];
         comp.z[e] = fr.z[i];
       }
-      fc[f].comps.push_back(std::move(comp));
-      renumber[static_cast<size_t>(c)] = static_cast<int32_t>(fc[f].comps.size());
+      // The areas summed in pixel order, as before.
+      if (avx2) {
+        terms.resize(m);
+        TopViewAreasAvx2(comp.x.data(), comp.y.data(), comp.z.data(), m, up, k.fx, terms.data());
+        for (size_t e = 0; e < m; ++e) comp.area_m2 += terms[e];
+      } else {
+        for (int32_t i : comp.pixels) comp.area_m2 += TopViewArea(fr, static_cast<size_t>(i), up, k.fx);
+      }
     }
-    const int32_t* __restrict rn = renumber.data();
-    for (size_t i = 0; i < n; ++i) l[i] = rn[l[i]];
     fc[f].labels = lab;
-    base[f + 1] = base[f] + static_cast<int>(fc[f].comps.size());
+    base[f + 1] = base[f] + static_cast<int>(comps.size());
   }
   const int nodes = base[nf];
   std::vector<int> parent(static_cast<size_t>(nodes));
@@ -293,7 +338,6 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
   // and those that do (a link).
   std::vector<int> seen(static_cast<size_t>(nodes), 0), confirmed(static_cast<size_t>(nodes), 0);
   const size_t span = static_cast<size_t>(o.track_frames);
-  const bool avx2 = CropUsesAvx2();
   for (size_t f = 0; f < nf; ++f) {
     for (size_t g = f > span ? f - span : 0; g < nf && g <= f + span; ++g) {
       if (g == f) continue;
@@ -350,7 +394,7 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
       }
       summary.flicker_components += flicker;
       ++summary.rejected_components;
-      {
+      if (spdlog::should_log(spdlog::level::debug)) {
         double su = 0, sv = 0;
         for (int32_t i : fc[f].comps[c].pixels) su += i % pass[f].frame->width, sv += i / pass[f].frame->width;
         const double n = static_cast<double>(fc[f].comps[c].pixels.size());
