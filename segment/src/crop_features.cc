@@ -700,28 +700,47 @@ void ComputeGradients(const Frame& fr, Features* f) {
   const float* __restrict Z = fr.z.data();
   const float* __restrict A = fr.amplitude.data();
   const uint8_t* __restrict valid = fr.valid.data();
-  for (size_t i = 0; i < n; ++i) {
-    dp[i] = valid[i] ? Z[i] * 1000.0f : 0.0f;
-    ap[i] = valid[i] ? A[i] : 0.0f;
-  }
-  for (int v = 0; v < h; ++v)
+  // On a frame padded by one zero pixel (out of the frame counts as invalid), every pixel's
+  // 3x3 sums in the same order as the clamped window's (vv, then uu), adding +0 where that
+  // skipped a pixel: the same floats, without the per-pixel window bounds and branches, which
+  // were most of this step (perf). Then selected: valid pixels keep their own value.
+  const int pw = w + 2;
+  thread_local std::vector<float> pad_d, pad_a, pad_k;
+  pad_d.assign(static_cast<size_t>(pw) * (h + 2), 0.0f);
+  pad_a.assign(pad_d.size(), 0.0f);
+  pad_k.assign(pad_d.size(), 0.0f);
+  for (int v = 0; v < h; ++v) {
+    float* __restrict d = pad_d.data() + static_cast<size_t>(v + 1) * pw + 1;
+    float* __restrict a = pad_a.data() + static_cast<size_t>(v + 1) * pw + 1;
+    float* __restrict k = pad_k.data() + static_cast<size_t>(v + 1) * pw + 1;
+    const size_t row = static_cast<size_t>(v) * w;
     for (int u = 0; u < w; ++u) {
-      const size_t i = static_cast<size_t>(v) * w + u;
-      if (valid[i]) continue;
-      float sd = 0, sa = 0;
-      int k = 0;
-      for (int vv = std::max(0, v - 1); vv <= std::min(h - 1, v + 1); ++vv)
-        for (int uu = std::max(0, u - 1); uu <= std::min(w - 1, u + 1); ++uu) {
-          // Selected instead of skipped (no branch on the mask; adding +0 leaves the sums as they
-          // were). Not measurable on its own within the load's noise (Sobel 0.45-0.52 ms).
-          const size_t j = static_cast<size_t>(vv) * w + uu;
-          sd += valid[j] ? Z[j] * 1000.0f : 0.0f;
-          sa += valid[j] ? A[j] : 0.0f;
-          k += valid[j] != 0;
-        }
-      dp[i] = k ? sd / k : 0.0f;
-      ap[i] = k ? sa / k : 0.0f;
+      const bool ok = valid[row + u] != 0;
+      d[u] = ok ? Z[row + u] * 1000.0f : 0.0f;
+      a[u] = ok ? A[row + u] : 0.0f;
+      k[u] = ok ? 1.0f : 0.0f;
     }
+  }
+  for (int v = 0; v < h; ++v) {
+    const size_t row = static_cast<size_t>(v) * w;
+    const float* __restrict d0 = pad_d.data() + static_cast<size_t>(v) * pw;
+    const float* __restrict a0 = pad_a.data() + static_cast<size_t>(v) * pw;
+    const float* __restrict k0 = pad_k.data() + static_cast<size_t>(v) * pw;
+    const float *__restrict d1 = d0 + pw, *__restrict d2 = d1 + pw;
+    const float *__restrict a1 = a0 + pw, *__restrict a2 = a1 + pw;
+    const float *__restrict k1 = k0 + pw, *__restrict k2 = k1 + pw;
+    for (int u = 0; u < w; ++u) {
+      float sd = 0.0f, sa = 0.0f, k = 0.0f;
+      sd += d0[u], sd += d0[u + 1], sd += d0[u + 2], sd += d1[u], sd += d1[u + 1], sd += d1[u + 2], sd += d2[u], sd += d2[u + 1], sd += d2[u + 2];
+      sa += a0[u], sa += a0[u + 1], sa += a0[u + 2], sa += a1[u], sa += a1[u + 1], sa += a1[u + 2], sa += a2[u], sa += a2[u + 1], sa += a2[u + 2];
+      k += k0[u], k += k0[u + 1], k += k0[u + 2], k += k1[u], k += k1[u + 1], k += k1[u + 2], k += k2[u], k += k2[u + 1], k += k2[u + 2];
+      const bool ok = valid[row + u] != 0;
+      // k counts to at most 9, exactly, as the integer count did.
+      const float fill_d = k > 0 ? sd / k : 0.0f, fill_a = k > 0 ? sa / k : 0.0f;
+      dp[row + u] = ok ? d1[u + 1] : fill_d;
+      ap[row + u] = ok ? a1[u + 1] : fill_a;
+    }
+  }
   auto magnitude = [&](const cv::Mat& image, std::vector<float>* out) {
     cv::Sobel(image, gx, CV_32F, 1, 0, 3, 1, 0, cv::BORDER_REPLICATE);
     cv::Sobel(image, gy, CV_32F, 0, 1, 3, 1, 0, cv::BORDER_REPLICATE);
@@ -746,22 +765,34 @@ void ComputeApi(const Frame& fr, Features* f) {
     const int b = static_cast<int>(a);
     bin[i] = static_cast<uint8_t>(std::min(255, b + (a - static_cast<float>(b) >= 0.5f)));
   }
-  int hist[257];
-  for (int u = 0; u < w; ++u) {
-    std::fill(hist, hist + 257, 0);
-    int count = 0;
-    for (int v = 0; v < h; ++v) {
-      const size_t i = static_cast<size_t>(v) * w + u;
-      if (!fr.valid[i]) continue;
-      ++hist[bin[i] + 1];
-      ++count;
+  // All columns at once, row by row: per column the count of each bin, then per bin the count
+  // below it (the same integers as a histogram per column; the column walks were strided and
+  // their loops short). hist[b * w + u]: pixels of column u below amplitude bin b.
+  thread_local std::vector<int32_t> hist_buf, count_buf;
+  hist_buf.assign(static_cast<size_t>(257) * w, 0);
+  count_buf.assign(static_cast<size_t>(w), 0);
+  int32_t* __restrict hist = hist_buf.data();
+  int32_t* __restrict count = count_buf.data();
+  const uint8_t* __restrict valid = fr.valid.data();
+  const uint8_t* __restrict bins = bin.data();
+  for (int v = 0; v < h; ++v) {
+    const size_t row = static_cast<size_t>(v) * w;
+    for (int u = 0; u < w; ++u) {
+      const int ok = valid[row + u] != 0;
+      hist[static_cast<size_t>(bins[row + u] + 1) * w + u] += ok;
+      count[u] += ok;
     }
-    if (count == 0) continue;
-    for (size_t b = 1; b < 257; ++b) hist[b] += hist[b - 1];  // hist[a] = count below a
-    for (int v = 0; v < h; ++v) {
-      const size_t i = static_cast<size_t>(v) * w + u;
-      if (fr.valid[i]) f->api[i] = static_cast<float>(hist[bin[i]]) / count;
-    }
+  }
+  for (size_t b = 1; b < 257; ++b) {
+    int32_t* __restrict cur = hist + b * w;
+    const int32_t* __restrict prev = hist + (b - 1) * w;
+    for (int u = 0; u < w; ++u) cur[u] += prev[u];
+  }
+  float* __restrict api = f->api.data();
+  for (int v = 0; v < h; ++v) {
+    const size_t row = static_cast<size_t>(v) * w;
+    for (int u = 0; u < w; ++u)
+      if (valid[row + u]) api[row + u] = static_cast<float>(hist[static_cast<size_t>(bins[row + u]) * w + u]) / count[u];
   }
 }
 

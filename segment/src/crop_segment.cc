@@ -366,26 +366,39 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
   ComputeApi(fr, &f);
   const auto t4 = Clock::now();
   const size_t n = fr.size();
-  r.height_m.assign(n, std::numeric_limits<float>::quiet_NaN());
+  r.height_m.resize(n);
   thread_local std::vector<float> height_mm;
-  height_mm.assign(n, 0.0f);
+  height_mm.resize(n);
   const Eigen::Matrix4f m = world_from_camera.cast<float>();
   // Computed everywhere and selected (no branch on the valid mask, which mispredicts; the
   // invalid pixels' values are discarded). Measurably faster, see PassRules.
   const float m20 = m(2, 0), m21 = m(2, 1), m22 = m(2, 2), m23 = m(2, 3);
   const float nan = std::numeric_limits<float>::quiet_NaN();
-  for (size_t i = 0; i < n; ++i) {
-    const float z = m20 * fr.x[i] + m21 * fr.y[i] + m22 * fr.z[i] + m23;
-    r.height_m[i] = fr.valid[i] ? z : nan;
-    height_mm[i] = fr.valid[i] ? z * 1000.0f : 0.0f;
+  {
+    // Through restrict pointers, so that it vectorizes (see PassRules).
+    const float* __restrict X = fr.x.data();
+    const float* __restrict Y = fr.y.data();
+    const float* __restrict Z = fr.z.data();
+    const uint8_t* __restrict valid = fr.valid.data();
+    float* __restrict height = r.height_m.data();
+    float* __restrict hmm = height_mm.data();
+    for (size_t i = 0; i < n; ++i) {
+      const float z = m20 * X[i] + m21 * Y[i] + m22 * Z[i] + m23;
+      height[i] = valid[i] ? z : nan;
+      hmm[i] = valid[i] ? z * 1000.0f : 0.0f;
+    }
   }
   // Ours, not the paper's: a crop pixel stands above the soil. Points lower than
   // min_crop_height_m take no part in S1/S2 or any growing step (0 = the paper). The frame's
   // own mask is narrowed for the crop steps and restored for the labels (no frame copy).
   const std::vector<uint8_t> all_valid = fr.valid;
-  if (o.min_crop_height_m > 0)
-    for (size_t i = 0; i < n; ++i)
-      fr.valid[i] = static_cast<uint8_t>(fr.valid[i] & !(r.height_m[i] < o.min_crop_height_m));
+  if (o.min_crop_height_m > 0) {
+    // h < d exactly when h < the smallest float not below d (FloatAtLeast); NaN fails both.
+    const float min_height = FloatAtLeast(o.min_crop_height_m);
+    uint8_t* __restrict valid = fr.valid.data();
+    const float* __restrict height = r.height_m.data();
+    for (size_t i = 0; i < n; ++i) valid[i] = static_cast<uint8_t>(valid[i] & !(height[i] < min_height));
+  }
   const Thresholds* sets[2] = {crop == Crop::kBroccoli ? &o.broccoli.s1 : &o.greenbean.s1,
                                crop == Crop::kBroccoli ? &o.broccoli.s2 : &o.greenbean.s2};
   if (!pcl_baseline && (sets[0]->max_curvature < 1.0 || sets[1]->max_curvature < 1.0)) {
