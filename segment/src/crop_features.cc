@@ -729,7 +729,27 @@ void ComputeGradients(const Frame& fr, Features* f) {
     const float *__restrict d1 = d0 + pw, *__restrict d2 = d1 + pw;
     const float *__restrict a1 = a0 + pw, *__restrict a2 = a1 + pw;
     const float *__restrict k1 = k0 + pw, *__restrict k2 = k1 + pw;
-    for (int u = 0; u < w; ++u) {
+    int u = 0;
+    // Four pixels at a time with SSE2 (GCC's -O2 left the loop scalar): the same sums.
+    for (; u + 4 <= w; u += 4) {
+      __m128 sd = _mm_setzero_ps(), sa = _mm_setzero_ps(), k = _mm_setzero_ps();
+      const float* rows_d[3] = {d0, d1, d2};
+      const float* rows_a[3] = {a0, a1, a2};
+      const float* rows_k[3] = {k0, k1, k2};
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) {
+          sd = _mm_add_ps(sd, _mm_loadu_ps(rows_d[r] + u + c));
+          sa = _mm_add_ps(sa, _mm_loadu_ps(rows_a[r] + u + c));
+          k = _mm_add_ps(k, _mm_loadu_ps(rows_k[r] + u + c));
+        }
+      const __m128 some = _mm_cmpgt_ps(k, _mm_setzero_ps());
+      const __m128 fill_d = _mm_and_ps(some, _mm_div_ps(sd, k)), fill_a = _mm_and_ps(some, _mm_div_ps(sa, k));
+      // valid: the pixel's own k is 1.
+      const __m128 ok = _mm_cmpgt_ps(_mm_loadu_ps(k1 + u + 1), _mm_setzero_ps());
+      _mm_storeu_ps(dp + row + u, _mm_or_ps(_mm_and_ps(ok, _mm_loadu_ps(d1 + u + 1)), _mm_andnot_ps(ok, fill_d)));
+      _mm_storeu_ps(ap + row + u, _mm_or_ps(_mm_and_ps(ok, _mm_loadu_ps(a1 + u + 1)), _mm_andnot_ps(ok, fill_a)));
+    }
+    for (; u < w; ++u) {
       float sd = 0.0f, sa = 0.0f, k = 0.0f;
       sd += d0[u], sd += d0[u + 1], sd += d0[u + 2], sd += d1[u], sd += d1[u + 1], sd += d1[u + 2], sd += d2[u], sd += d2[u + 1], sd += d2[u + 2];
       sa += a0[u], sa += a0[u + 1], sa += a0[u + 2], sa += a1[u], sa += a1[u + 1], sa += a1[u + 2], sa += a2[u], sa += a2[u + 1], sa += a2[u + 2];

@@ -1,5 +1,6 @@
 // The paper's crop-specific segmentation steps (section 5.1) and the per-frame pipeline.
 #include <Eigen/Geometry>
+#include <emmintrin.h>
 #include <chrono>
 #include <ctime>
 #include <cmath>
@@ -56,7 +57,29 @@ void PassRules(const Frame& fr, const Features& f, const FloatRules& r, bool wit
   const float max_gz = r.max_gz, max_gi = r.max_gi, min_api = r.min_api, max_curvature = r.max_curvature;
   const int32_t min_nc = r.min_nc;
   const bool no_curvature = !(with_curvature && r.curvature_rule);
-  for (size_t i = 0; i < n; ++i)
+  // Sixteen pixels at a time with SSE2 (the x86-64 baseline; GCC's -O2 left the loop scalar):
+  // the same float comparisons, packed to bytes.
+  const __m128 vgz = _mm_set1_ps(max_gz), vgi = _mm_set1_ps(max_gi), vapi = _mm_set1_ps(min_api), vcu = _mm_set1_ps(max_curvature);
+  const __m128 all_curvature = no_curvature ? _mm_castsi128_ps(_mm_set1_epi32(-1)) : _mm_setzero_ps();
+  const __m128i nc_floor = _mm_set1_epi32(min_nc - 1), zero = _mm_setzero_si128(), one = _mm_set1_epi8(1);
+  size_t i = 0;
+  for (; i + 16 <= n; i += 16) {
+    __m128i pass[4];
+    const __m128i nc16[2] = {_mm_loadu_si128(reinterpret_cast<const __m128i*>(nc + i)),
+                             _mm_loadu_si128(reinterpret_cast<const __m128i*>(nc + i + 8))};
+    for (int g = 0; g < 4; ++g) {
+      const size_t j = i + 4 * static_cast<size_t>(g);
+      __m128 ok = _mm_and_ps(_mm_cmple_ps(_mm_loadu_ps(gz + j), vgz), _mm_cmple_ps(_mm_loadu_ps(gi + j), vgi));
+      ok = _mm_and_ps(ok, _mm_cmpge_ps(_mm_loadu_ps(api + j), vapi));
+      ok = _mm_and_ps(ok, _mm_or_ps(all_curvature, _mm_cmple_ps(_mm_loadu_ps(curvature + j), vcu)));
+      const __m128i counts = g % 2 ? _mm_unpackhi_epi16(nc16[g / 2], zero) : _mm_unpacklo_epi16(nc16[g / 2], zero);
+      pass[g] = _mm_and_si128(_mm_castps_si128(ok), _mm_cmpgt_epi32(counts, nc_floor));
+    }
+    const __m128i packed = _mm_packs_epi16(_mm_packs_epi32(pass[0], pass[1]), _mm_packs_epi32(pass[2], pass[3]));
+    const __m128i is_valid = _mm_xor_si128(_mm_cmpeq_epi8(_mm_loadu_si128(reinterpret_cast<const __m128i*>(valid + i)), zero), _mm_set1_epi8(-1));
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out + i), _mm_and_si128(_mm_and_si128(packed, is_valid), one));
+  }
+  for (; i < n; ++i)
     out[i] = static_cast<uint8_t>((valid[i] != 0) & (gz[i] <= max_gz) & (gi[i] <= max_gi) & (static_cast<int32_t>(nc[i]) >= min_nc) &
                                   (api[i] >= min_api) & (no_curvature | (curvature[i] <= max_curvature)));
 }
