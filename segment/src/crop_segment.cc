@@ -29,16 +29,6 @@ struct FloatRules {
   bool curvature_rule;  // a curvature rule needs a defined delta (NaN fails); 1.0 means no rule
 };
 
-float FloatAtMost(double d) {
-  float f = static_cast<float>(d);
-  if (static_cast<double>(f) > d) f = std::nextafter(f, -std::numeric_limits<float>::infinity());
-  return f;
-}
-float FloatAtLeast(double d) {
-  float f = static_cast<float>(d);
-  if (static_cast<double>(f) < d) f = std::nextafter(f, std::numeric_limits<float>::infinity());
-  return f;
-}
 FloatRules Rules(const Thresholds& t) {
   return {FloatAtMost(t.max_gz), FloatAtMost(t.max_gi), FloatAtMost(t.max_curvature), FloatAtLeast(t.min_api), t.min_nc, t.max_curvature < 1.0};
 }

@@ -15,6 +15,7 @@
 #include <spdlog/spdlog.h>
 
 #include "phenopod/segment/crop_stage.h"
+#include "crop_regions.h"
 
 namespace phenopod::crop {
 namespace {
@@ -252,6 +253,49 @@ __attribute__((target("avx2"))) void TopViewAreasAvx2(const float* x, const floa
   }
 }
 
+// For an 8-bit mask, the indices of its set bits, packed first (CompactVotersAvx2).
+struct LaneTable8 {
+  alignas(32) int32_t lanes[256][8];
+  LaneTable8() {
+    for (int m = 0; m < 256; ++m) {
+      int k = 0;
+      for (int b = 0; b < 8; ++b)
+        if (m & (1 << b)) lanes[m][k++] = b;
+      for (int b = k; b < 8; ++b) lanes[m][b] = 0;
+    }
+  }
+};
+const LaneTable8 kLanes8;
+
+// The vote's per-pixel set-up eight pixels at a time (AVX2): every pixel's own view, and the
+// voters (labelled, at least min_height high: height >= the double bound, via FloatAtLeast)
+// packed with their points by a lane table, in pixel order. The scalar loop's data-dependent
+// stores were ~2.5 % of a green-bean frame (perf). Returns how many pixels it did (a multiple
+// of 8); the caller finishes the rest.
+__attribute__((target("avx2"))) size_t CompactVotersAvx2(const uint8_t* snap, const float* height, const float* x, const float* y,
+                                                         const float* z, size_t n, float min_height, uint8_t* views, uint8_t* crop_views,
+                                                         int32_t* voters, float* px, float* py, float* pz, size_t* count) {
+  const __m256 floor = _mm256_set1_ps(min_height);
+  const __m128i zero = _mm_setzero_si128(), six = _mm_set1_epi8(6), one = _mm_set1_epi8(1);
+  size_t k = *count, i = 0;
+  for (; i + 8 <= n; i += 8) {
+    const __m128i label = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(snap + i));
+    const __m128i labelled = _mm_xor_si128(_mm_cmpeq_epi8(label, zero), _mm_set1_epi8(-1));
+    _mm_storel_epi64(reinterpret_cast<__m128i*>(views + i), _mm_and_si128(labelled, one));
+    _mm_storel_epi64(reinterpret_cast<__m128i*>(crop_views + i), _mm_and_si128(_mm_cmpeq_epi8(label, six), one));
+    const int high = _mm256_movemask_ps(_mm256_cmp_ps(_mm256_loadu_ps(height + i), floor, _CMP_GE_OQ));
+    const int mask = high & (_mm_movemask_epi8(labelled) & 0xff);
+    const __m256i lanes = _mm256_load_si256(reinterpret_cast<const __m256i*>(kLanes8.lanes[mask]));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(voters + k), _mm256_add_epi32(_mm256_set1_epi32(static_cast<int32_t>(i)), lanes));
+    _mm256_storeu_ps(px + k, _mm256_permutevar8x32_ps(_mm256_loadu_ps(x + i), lanes));
+    _mm256_storeu_ps(py + k, _mm256_permutevar8x32_ps(_mm256_loadu_ps(y + i), lanes));
+    _mm256_storeu_ps(pz + k, _mm256_permutevar8x32_ps(_mm256_loadu_ps(z + i), lanes));
+    k += static_cast<size_t>(__builtin_popcount(static_cast<unsigned>(mask)));
+  }
+  *count = k;
+  return i;
+}
+
 }  // namespace
 
 TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const PinholeIntrinsics& k, const CropOptions& o) {
@@ -423,7 +467,12 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
     const uint8_t* __restrict labels = pass[f].result->labels.data();
     const uint8_t* __restrict valid = pass[f].frame->valid.data();
     uint8_t* __restrict snap = snapshot[f].data();
-    for (size_t i = 0; i < n; ++i) snap[i] = valid[i] ? labels[i] : 0;
+    size_t i = 0;
+    for (; i + 16 <= n; i += 16) {  // SSE2: GCC's -O2 left the byte select scalar
+      const __m128i invalid = _mm_cmpeq_epi8(_mm_loadu_si128(reinterpret_cast<const __m128i*>(valid + i)), _mm_setzero_si128());
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(snap + i), _mm_andnot_si128(invalid, _mm_loadu_si128(reinterpret_cast<const __m128i*>(labels + i))));
+    }
+    for (; i < n; ++i) snap[i] = valid[i] ? labels[i] : 0;
   }
   std::vector<uint8_t> views, crop_views;
   std::vector<int32_t> voters;           // the pixels that take part, in pixel order
@@ -446,7 +495,9 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
       uint8_t *__restrict vw = views.data(), *__restrict crop_vw = crop_views.data();
       int32_t* __restrict vt = voters.data();
       float *__restrict px = vx.data(), *__restrict py = vy.data(), *__restrict pz = vz.data();
-      for (size_t i = 0; i < n; ++i) {
+      size_t i = 0;
+      if (avx2) i = CompactVotersAvx2(snap, height, x, y, z, n, FloatAtLeast(min_crop_height), vw, crop_vw, vt, px, py, pz, &count);
+      for (; i < n; ++i) {
         const uint8_t label = snap[i];  // 0 where invalid
         vw[i] = label != 0;
         crop_vw[i] = label == 6;
