@@ -186,15 +186,17 @@ void Grow3d(const Features& f, int rounds, Mask* m, Allowed allowed, const std::
     for (size_t e = 0; e < front_size; ++e) {
       const int32_t p = front[e];
       bool refused = false;
+      // Without branches: whether a neighbour is already in the mask mispredicted (perf).
+      // A neighbour added here is in the mask for the next one at once, as before.
       for (int32_t k = start[static_cast<size_t>(p)]; k < start[static_cast<size_t>(p) + 1]; ++k) {
         const int32_t q = adj[static_cast<size_t>(k)];
-        if (mask[static_cast<size_t>(q)]) continue;
-        if (!allowed(p, q)) {
-          refused = true;
-          continue;
-        }
-        mask[static_cast<size_t>(q)] = 1;
-        next[next_size++] = q;
+        const bool free = !mask[static_cast<size_t>(q)];
+        const bool ok = allowed(p, q);
+        const bool add = free & ok;
+        refused |= free & !ok;
+        mask[static_cast<size_t>(q)] |= static_cast<uint8_t>(add);
+        next[next_size] = q;
+        next_size += add;
       }
       out[out_size] = p;
       out_size += refused;
@@ -243,7 +245,7 @@ Mask SegmentGreenBean(const Frame& fr, const Features& f, const GreenBeanOptions
   const double max_gz = o.boundary_max_gz, max_gi = o.boundary_max_gi;
   Grow3d(f, o.boundary_iterations, &s1, [=](int32_t p, int32_t q) {
     const size_t pi = static_cast<size_t>(p), qi = static_cast<size_t>(q);
-    return valid[qi] && std::abs(z[qi] - z[pi]) <= dz && gz[qi] <= max_gz && gi[qi] <= max_gi;
+    return (valid[qi] != 0) & (std::abs(z[qi] - z[pi]) <= dz) & (gz[qi] <= max_gz) & (gi[qi] <= max_gi);
   }, &border, nullptr);
   // Ours, after the paper's step 5: its step-2 smoothness rule applied to the recovered leaves.
   // A final 2-D region whose median G_I or G_z is above these is rough background (a weed grown
