@@ -164,18 +164,25 @@ namespace {
 // Focal length from the cloud itself: a pinhole ToF frame puts pixel (u, v) on the ray through
 // (x/z, y/z), so u + 0.5 - cx = f x/z; f is the median over pixels well off the centre column.
 double EstimateFocal(const Frame& fr) {
-  std::vector<double> fs;
-  const double cx = fr.width / 2.0;
+  // A reused buffer, filled without branches (the valid and off-centre tests mispredicted).
+  thread_local std::vector<double> fs;
+  fs.resize(static_cast<size_t>((fr.width + 1) / 2) * ((fr.height + 1) / 2) + 1);
+  double* __restrict out = fs.data();
+  const float* __restrict X = fr.x.data();
+  const float* __restrict Z = fr.z.data();
+  const uint8_t* __restrict valid = fr.valid.data();
+  size_t count = 0;
+  const double cx = fr.width / 2.0, off = fr.width / 8.0;
   for (int v = 0; v < fr.height; v += 2)
     for (int u = 0; u < fr.width; u += 2) {
       const size_t i = static_cast<size_t>(v) * fr.width + u;
-      if (!fr.valid[i]) continue;
-      const double du = u + 0.5 - cx, t = fr.x[i] / fr.z[i];
-      if (std::abs(du) > fr.width / 8.0 && std::abs(t) > 1e-6) fs.push_back(du / t);
+      const double du = u + 0.5 - cx, t = X[i] / Z[i];  // NaN where invalid
+      out[count] = du / t;
+      count += (valid[i] != 0) & (std::abs(du) > off) & (std::abs(t) > 1e-6);
     }
-  if (fs.empty()) return 0.0;
-  std::nth_element(fs.begin(), fs.begin() + static_cast<long>(fs.size() / 2), fs.end());
-  return fs[fs.size() / 2];
+  if (count == 0) return 0.0;
+  std::nth_element(out, out + count / 2, out + count);
+  return out[count / 2];
 }
 
 struct Moments {
