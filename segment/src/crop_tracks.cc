@@ -175,6 +175,16 @@ void VoteScalar(const VoteInto& t) {
   }
 }
 
+// For an 8-bit mask, its bits as eight bytes 0/1 (VoteAvx2's counters).
+struct BitBytes {
+  alignas(8) uint8_t bytes[256][8];
+  BitBytes() {
+    for (int m = 0; m < 256; ++m)
+      for (int b = 0; b < 8; ++b) bytes[m][b] = static_cast<uint8_t>((m >> b) & 1);
+  }
+};
+const BitBytes kBitBytes;
+
 // Eight voters at a time (AVX2, chosen at run time): the same float operations in the same
 // order as Eigen's product (((m0 x + m1 y) + m2 z) + m3, no FMA) and the pinhole above, so the
 // same votes; the frame-g lookups are masked gathers. Measured faster than VoteScalar, with
@@ -204,10 +214,13 @@ __attribute__((target("avx2"))) void VoteAvx2(const VoteInto& t) {
     const int hits = _mm256_movemask_ps(_mm256_castsi256_ps(hit));
     if (!hits) continue;
     const int crops = hits & _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(lab, six)));
-    for (int b = 0; b < 8; ++b) {
-      t.views[e + b] += (hits >> b) & 1;
-      t.crop_views[e + b] += (crops >> b) & 1;
-    }
+    // The eight counters at once: each mask bit as a byte (table), added in one 8-byte step.
+    const __m128i add_views = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(kBitBytes.bytes[hits]));
+    const __m128i add_crop = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(kBitBytes.bytes[crops]));
+    __m128i* views = reinterpret_cast<__m128i*>(t.views + e);
+    __m128i* crop_views = reinterpret_cast<__m128i*>(t.crop_views + e);
+    _mm_storel_epi64(views, _mm_add_epi8(_mm_loadl_epi64(views), add_views));
+    _mm_storel_epi64(crop_views, _mm_add_epi8(_mm_loadl_epi64(crop_views), add_crop));
   }
   VoteInto rest = t;
   rest.x += e, rest.y += e, rest.z += e, rest.count -= e, rest.views += e, rest.crop_views += e;
