@@ -487,6 +487,12 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
     }
     for (; i < n; ++i) snap[i] = valid[i] ? labels[i] : 0;
   }
+  uint16_t need[256];
+  for (int v = 0; v < 256; ++v) {
+    int c = 0;
+    while (!(c >= vote * v)) ++c;
+    need[v] = static_cast<uint16_t>(c);
+  }
   std::vector<uint8_t> views, crop_views;
   std::vector<int32_t> voters;           // the pixels that take part, in pixel order
   std::vector<float> vx, vy, vz;         // ... their camera-frame points
@@ -543,12 +549,15 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
       const uint8_t *__restrict vw = views.data(), *__restrict crop_vw = crop_views.data();
       const float* __restrict height = res.height_m.data();
       uint8_t* __restrict labels = res.labels.data();
-      const double weed_min_height = o.weed_min_height_m;
+      // In float and integers, the same decisions: h >= d as h >= FloatAtLeast(d), h > d as
+      // h > FloatAtMost(d), and crop views >= vote x views as crop views >= need[views], the
+      // smallest integer not below vote x views (the double conversions per pixel, perf).
+      const float crop_floor = FloatAtLeast(min_crop_height), weed_floor = FloatAtMost(o.weed_min_height_m);
       long became_crop = 0, became_background = 0;
       for (size_t i = 0; i < n; ++i) {
-        const double hi = static_cast<double>(height[i]);
-        const bool is_crop = (hi >= min_crop_height) & (crop_vw[i] >= vote * vw[i]);
-        const uint8_t label = is_crop ? 6 : (hi > weed_min_height ? 5 : 3);
+        const float hi = height[i];
+        const bool is_crop = (hi >= crop_floor) & (crop_vw[i] >= need[vw[i]]);
+        const uint8_t label = is_crop ? 6 : (hi > weed_floor ? 5 : 3);
         const bool seen = vw[i] != 0;
         became_crop += seen & (label == 6) & (labels[i] != 6);
         became_background += seen & (label != 6) & (labels[i] == 6);
