@@ -626,8 +626,20 @@ void ComputeCurvature(const Frame& fr, const CropOptions& o, const std::vector<u
     for (size_t e = 0; e < count; ++e) curvature[static_cast<size_t>(points[e])] = DeltaOf(roots[e], traces[e]);
     count = 0;
   };
-  for (size_t i = 0; i < n; ++i) {
-    if (!wanted[i]) continue;
+  // The wanted pixels first, in order and without branches (the test mispredicted).
+  thread_local std::vector<int32_t> wanted_list;
+  wanted_list.resize(n);
+  size_t wanted_count = 0;
+  {
+    int32_t* __restrict list = wanted_list.data();
+    const uint8_t* __restrict want = wanted.data();
+    for (size_t i = 0; i < n; ++i) {
+      list[wanted_count] = static_cast<int32_t>(i);
+      wanted_count += want[i] != 0;
+    }
+  }
+  for (size_t w = 0; w < wanted_count; ++w) {
+    const size_t i = static_cast<size_t>(wanted_list[w]);
     const int cnt = start[i + 1] - start[i];
     if (!fr.valid[i] || cnt < o.curvature_min_neighbours) {
       curvature[i] = std::numeric_limits<float>::quiet_NaN();
