@@ -467,9 +467,17 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
     }
   }
   r.labels.resize(n);
-  for (size_t i = 0; i < n; ++i) {
-    const uint8_t label = crop_mask[i] ? 6 : (r.height_m[i] > o.weed_min_height_m ? 5 : 3);
-    r.labels[i] = fr.valid[i] ? label : 0;
+  {
+    // In float (h > d exactly when h > FloatAtMost(d)) over restrict pointers, so it vectorizes.
+    const float weed_floor = FloatAtMost(o.weed_min_height_m);
+    const uint8_t* __restrict cm = crop_mask.data();
+    const uint8_t* __restrict valid = fr.valid.data();
+    const float* __restrict height = r.height_m.data();
+    uint8_t* __restrict labels = r.labels.data();
+    for (size_t i = 0; i < n; ++i) {
+      const uint8_t label = cm[i] ? 6 : (height[i] > weed_floor ? 5 : 3);
+      labels[i] = valid[i] ? label : 0;
+    }
   }
   const auto t5 = Clock::now();
   r.focal_px = f.focal_px;
