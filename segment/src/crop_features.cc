@@ -164,18 +164,25 @@ namespace {
 // Focal length from the cloud itself: a pinhole ToF frame puts pixel (u, v) on the ray through
 // (x/z, y/z), so u + 0.5 - cx = f x/z; f is the median over pixels well off the centre column.
 double EstimateFocal(const Frame& fr) {
-  std::vector<double> fs;
-  const double cx = fr.width / 2.0;
+  // A reused buffer, filled without branches (the valid and off-centre tests mispredicted).
+  thread_local std::vector<double> fs;
+  fs.resize(static_cast<size_t>((fr.width + 1) / 2) * ((fr.height + 1) / 2) + 1);
+  double* __restrict out = fs.data();
+  const float* __restrict X = fr.x.data();
+  const float* __restrict Z = fr.z.data();
+  const uint8_t* __restrict valid = fr.valid.data();
+  size_t count = 0;
+  const double cx = fr.width / 2.0, off = fr.width / 8.0;
   for (int v = 0; v < fr.height; v += 2)
     for (int u = 0; u < fr.width; u += 2) {
       const size_t i = static_cast<size_t>(v) * fr.width + u;
-      if (!fr.valid[i]) continue;
-      const double du = u + 0.5 - cx, t = fr.x[i] / fr.z[i];
-      if (std::abs(du) > fr.width / 8.0 && std::abs(t) > 1e-6) fs.push_back(du / t);
+      const double du = u + 0.5 - cx, t = X[i] / Z[i];  // NaN where invalid
+      out[count] = du / t;
+      count += (valid[i] != 0) & (std::abs(du) > off) & (std::abs(t) > 1e-6);
     }
-  if (fs.empty()) return 0.0;
-  std::nth_element(fs.begin(), fs.begin() + static_cast<long>(fs.size() / 2), fs.end());
-  return fs[fs.size() / 2];
+  if (count == 0) return 0.0;
+  std::nth_element(out, out + count / 2, out + count);
+  return out[count / 2];
 }
 
 struct Moments {
@@ -186,8 +193,14 @@ struct Moments {
   }
 };
 
-// delta from the moments of the offsets of n neighbours (the point itself is the origin).
-float Curvature(const Moments& m, int n) {
+// The characteristic polynomial q(l) = l^3 - p2 l^2 + p1 l - p0 of the covariance of n
+// neighbours' offsets (the point itself is the origin), and its trace; false when the trace is
+// not positive (delta is then 0).
+struct CharPoly {
+  double p2, p1, p0;
+  float trace;
+};
+bool Polynomial(const Moments& m, int n, CharPoly* out) {
   const float k = static_cast<float>(n + 1);
   const float mx = m.sx / k, my = m.sy / k, mz = m.sz / k;
   Eigen::Matrix3f c;
@@ -197,26 +210,75 @@ float Curvature(const Moments& m, int n) {
   c(1, 1) = m.syy / k - my * my;
   c(1, 2) = c(2, 1) = m.syz / k - my * mz;
   c(2, 2) = m.szz / k - mz * mz;
-  const float trace = c.trace();
-  if (!(trace > 0)) return 0.0f;
-  // The smallest eigenvalue is the smallest root of q(l) = det(l I - C) = l^3 - p2 l^2 + p1 l - p0.
-  // On [0, l_min] q is increasing and concave (q'' = 6 l - 2 trace < 0 there), so Newton's
-  // method from 0 climbs to l_min without overshooting. Ours instead of Eigen's closed form
-  // (computeDirect: acos, cos, sin per point), which was the largest cost of the feature step;
-  // in double, it agrees with Eigen's float result to ~1e-7 (tests compare against PCL's).
+  out->trace = c.trace();
+  if (!(out->trace > 0)) return false;
   const double a = c(0, 0), b = c(1, 1), e = c(2, 2), d = c(0, 1), g = c(0, 2), h = c(1, 2);
-  const double p2 = a + b + e;
-  const double p1 = a * b + a * e + b * e - d * d - g * g - h * h;
-  const double p0 = a * b * e + 2 * d * g * h - a * h * h - b * g * g - e * d * d;
+  out->p2 = a + b + e;
+  out->p1 = a * b + a * e + b * e - d * d - g * g - h * h;
+  out->p0 = a * b * e + 2 * d * g * h - a * h * h - b * g * g - e * d * d;
+  return true;
+}
+
+// The smallest eigenvalue is the smallest root of q(l) = det(l I - C). On [0, l_min] q is
+// increasing and concave (q'' = 6 l - 2 trace < 0 there), so Newton's method from 0 climbs to
+// l_min without overshooting. Ours instead of Eigen's closed form (computeDirect: acos, cos, sin
+// per point), which was the largest cost of the feature step; in double, it agrees with Eigen's
+// float result to ~1e-7 (tests compare against PCL's).
+constexpr int kNewtonIterations = 60;
+double SmallestRoot(const CharPoly& c) {
   double l = 0;
-  for (int it = 0; it < 60; ++it) {
-    const double q = ((l - p2) * l + p1) * l - p0, dq = (3 * l - 2 * p2) * l + p1;
+  for (int it = 0; it < kNewtonIterations; ++it) {
+    const double q = ((l - c.p2) * l + c.p1) * l - c.p0, dq = (3 * l - 2 * c.p2) * l + c.p1;
     if (!(dq > 0)) break;
     const double step = -q / dq;
-    if (!(step > 1e-10 * p2)) break;
+    if (!(step > 1e-10 * c.p2)) break;
     l += step;
   }
-  return static_cast<float>(std::max(0.0, l) / trace);
+  return l;
+}
+
+float DeltaOf(double l, float trace) { return static_cast<float>(std::max(0.0, l) / trace); }
+
+// delta from the moments of the offsets of n neighbours.
+float Curvature(const Moments& m, int n) {
+  CharPoly c;
+  if (!Polynomial(m, n, &c)) return 0.0f;
+  return DeltaOf(SmallestRoot(c), c.trace);
+}
+
+// SmallestRoot of eight polynomials at once (AVX2, two vectors of four in flight to hide the
+// division's latency): each lane does the same double operations as SmallestRoot and stops
+// where it would, so the roots are the same bits. The per-point Newton loop in double was the
+// largest cost of delta (perf).
+__attribute__((target("avx2"))) void SmallestRootsAvx2(const double* p2, const double* p1, const double* p0, size_t count, double* roots) {
+  const __m256d three = _mm256_set1_pd(3.0), two = _mm256_set1_pd(2.0), tiny = _mm256_set1_pd(1e-10), zero = _mm256_setzero_pd();
+  const __m256d sign = _mm256_set1_pd(-0.0);
+  size_t e = 0;
+  for (; e + 8 <= count; e += 8) {
+    __m256d c2[2], c1[2], c0[2], l[2], active[2];
+    for (int h = 0; h < 2; ++h) {
+      c2[h] = _mm256_loadu_pd(p2 + e + 4 * h);
+      c1[h] = _mm256_loadu_pd(p1 + e + 4 * h);
+      c0[h] = _mm256_loadu_pd(p0 + e + 4 * h);
+      l[h] = zero;
+      active[h] = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
+    }
+    for (int it = 0; it < kNewtonIterations; ++it) {
+      for (int h = 0; h < 2; ++h) {
+        const __m256d q = _mm256_sub_pd(_mm256_mul_pd(_mm256_add_pd(_mm256_mul_pd(_mm256_sub_pd(l[h], c2[h]), l[h]), c1[h]), l[h]), c0[h]);
+        const __m256d dq = _mm256_add_pd(_mm256_mul_pd(_mm256_sub_pd(_mm256_mul_pd(three, l[h]), _mm256_mul_pd(two, c2[h])), l[h]), c1[h]);
+        const __m256d step = _mm256_div_pd(_mm256_xor_pd(q, sign), dq);
+        const __m256d go = _mm256_and_pd(active[h], _mm256_and_pd(_mm256_cmp_pd(dq, zero, _CMP_GT_OQ),
+                                                                   _mm256_cmp_pd(step, _mm256_mul_pd(tiny, c2[h]), _CMP_GT_OQ)));
+        l[h] = _mm256_blendv_pd(l[h], _mm256_add_pd(l[h], step), go);
+        active[h] = go;
+      }
+      if (_mm256_testz_pd(active[0], active[0]) && _mm256_testz_pd(active[1], active[1])) break;
+    }
+    _mm256_storeu_pd(roots + e, l[0]);
+    _mm256_storeu_pd(roots + e + 4, l[1]);
+  }
+  for (; e < count; ++e) roots[e] = SmallestRoot(CharPoly{p2[e], p1[e], p0[e], 0.0f});
 }
 
 void FinishFeatures(const Frame& fr, const CropOptions& o, const std::vector<Moments>& moments,
@@ -538,8 +600,67 @@ void ComputeNeighbours(const Frame& fr, const CropOptions& o, Features* f, bool 
 }
 
 void ComputeCurvature(const Frame& fr, const CropOptions& o, const std::vector<uint8_t>& wanted, Features* f) {
-  for (size_t i = 0; i < fr.size(); ++i)
-    if (wanted[i]) f->curvature[i] = PointCurvature(fr, o, *f, i);
+  if (!CropUsesAvx2()) {
+    for (size_t i = 0; i < fr.size(); ++i)
+      if (wanted[i]) f->curvature[i] = PointCurvature(fr, o, *f, i);
+    return;
+  }
+  // The polynomials of the wanted points (moments in list order, as PointCurvature), then
+  // their roots eight at a time (SmallestRootsAvx2): the same values. In chunks that stay in
+  // L1: whole-frame arrays of them pushed the neighbour graph out of L2, and the crop steps'
+  // growing, which reads it next, slowed down by more than the roots gained (bench-tof).
+  constexpr size_t kChunk = 128;
+  alignas(32) double p2[kChunk] = {}, p1[kChunk] = {}, p0[kChunk] = {}, roots[kChunk];
+  float traces[kChunk];
+  int32_t points[kChunk];
+  size_t count = 0;
+  const size_t n = fr.size();
+  const float* __restrict X = fr.x.data();
+  const float* __restrict Y = fr.y.data();
+  const float* __restrict Z = fr.z.data();
+  const int32_t* __restrict start = f->start.data();
+  const int32_t* __restrict adj = f->adj.data();
+  float* __restrict curvature = f->curvature.data();
+  auto flush = [&] {
+    SmallestRootsAvx2(p2, p1, p0, count, roots);
+    for (size_t e = 0; e < count; ++e) curvature[static_cast<size_t>(points[e])] = DeltaOf(roots[e], traces[e]);
+    count = 0;
+  };
+  // The wanted pixels first, in order and without branches (the test mispredicted).
+  thread_local std::vector<int32_t> wanted_list;
+  wanted_list.resize(n);
+  size_t wanted_count = 0;
+  {
+    int32_t* __restrict list = wanted_list.data();
+    const uint8_t* __restrict want = wanted.data();
+    for (size_t i = 0; i < n; ++i) {
+      list[wanted_count] = static_cast<int32_t>(i);
+      wanted_count += want[i] != 0;
+    }
+  }
+  for (size_t w = 0; w < wanted_count; ++w) {
+    const size_t i = static_cast<size_t>(wanted_list[w]);
+    const int cnt = start[i + 1] - start[i];
+    if (!fr.valid[i] || cnt < o.curvature_min_neighbours) {
+      curvature[i] = std::numeric_limits<float>::quiet_NaN();
+      continue;
+    }
+    Moments m;
+    const float px = X[i], py = Y[i], pz = Z[i];
+    for (int32_t e = start[i]; e < start[i + 1]; ++e) {
+      const size_t j = static_cast<size_t>(adj[e]);
+      m.Add(X[j] - px, Y[j] - py, Z[j] - pz);
+    }
+    CharPoly c;
+    if (!Polynomial(m, cnt, &c)) {
+      curvature[i] = 0.0f;
+      continue;
+    }
+    points[count] = static_cast<int32_t>(i);
+    p2[count] = c.p2, p1[count] = c.p1, p0[count] = c.p0, traces[count] = c.trace;
+    if (++count == kChunk) flush();
+  }
+  flush();
 }
 
 void ComputeNeighboursPcl(const Frame& fr, const CropOptions& o, Features* f) {
@@ -598,28 +719,67 @@ void ComputeGradients(const Frame& fr, Features* f) {
   const float* __restrict Z = fr.z.data();
   const float* __restrict A = fr.amplitude.data();
   const uint8_t* __restrict valid = fr.valid.data();
-  for (size_t i = 0; i < n; ++i) {
-    dp[i] = valid[i] ? Z[i] * 1000.0f : 0.0f;
-    ap[i] = valid[i] ? A[i] : 0.0f;
-  }
-  for (int v = 0; v < h; ++v)
+  // On a frame padded by one zero pixel (out of the frame counts as invalid), every pixel's
+  // 3x3 sums in the same order as the clamped window's (vv, then uu), adding +0 where that
+  // skipped a pixel: the same floats, without the per-pixel window bounds and branches, which
+  // were most of this step (perf). Then selected: valid pixels keep their own value.
+  const int pw = w + 2;
+  thread_local std::vector<float> pad_d, pad_a, pad_k;
+  pad_d.assign(static_cast<size_t>(pw) * (h + 2), 0.0f);
+  pad_a.assign(pad_d.size(), 0.0f);
+  pad_k.assign(pad_d.size(), 0.0f);
+  for (int v = 0; v < h; ++v) {
+    float* __restrict d = pad_d.data() + static_cast<size_t>(v + 1) * pw + 1;
+    float* __restrict a = pad_a.data() + static_cast<size_t>(v + 1) * pw + 1;
+    float* __restrict k = pad_k.data() + static_cast<size_t>(v + 1) * pw + 1;
+    const size_t row = static_cast<size_t>(v) * w;
     for (int u = 0; u < w; ++u) {
-      const size_t i = static_cast<size_t>(v) * w + u;
-      if (valid[i]) continue;
-      float sd = 0, sa = 0;
-      int k = 0;
-      for (int vv = std::max(0, v - 1); vv <= std::min(h - 1, v + 1); ++vv)
-        for (int uu = std::max(0, u - 1); uu <= std::min(w - 1, u + 1); ++uu) {
-          // Selected instead of skipped (no branch on the mask; adding +0 leaves the sums as they
-          // were). Not measurable on its own within the load's noise (Sobel 0.45-0.52 ms).
-          const size_t j = static_cast<size_t>(vv) * w + uu;
-          sd += valid[j] ? Z[j] * 1000.0f : 0.0f;
-          sa += valid[j] ? A[j] : 0.0f;
-          k += valid[j] != 0;
-        }
-      dp[i] = k ? sd / k : 0.0f;
-      ap[i] = k ? sa / k : 0.0f;
+      const bool ok = valid[row + u] != 0;
+      d[u] = ok ? Z[row + u] * 1000.0f : 0.0f;
+      a[u] = ok ? A[row + u] : 0.0f;
+      k[u] = ok ? 1.0f : 0.0f;
     }
+  }
+  for (int v = 0; v < h; ++v) {
+    const size_t row = static_cast<size_t>(v) * w;
+    const float* __restrict d0 = pad_d.data() + static_cast<size_t>(v) * pw;
+    const float* __restrict a0 = pad_a.data() + static_cast<size_t>(v) * pw;
+    const float* __restrict k0 = pad_k.data() + static_cast<size_t>(v) * pw;
+    const float *__restrict d1 = d0 + pw, *__restrict d2 = d1 + pw;
+    const float *__restrict a1 = a0 + pw, *__restrict a2 = a1 + pw;
+    const float *__restrict k1 = k0 + pw, *__restrict k2 = k1 + pw;
+    int u = 0;
+    // Four pixels at a time with SSE2 (GCC's -O2 left the loop scalar): the same sums.
+    for (; u + 4 <= w; u += 4) {
+      __m128 sd = _mm_setzero_ps(), sa = _mm_setzero_ps(), k = _mm_setzero_ps();
+      const float* rows_d[3] = {d0, d1, d2};
+      const float* rows_a[3] = {a0, a1, a2};
+      const float* rows_k[3] = {k0, k1, k2};
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) {
+          sd = _mm_add_ps(sd, _mm_loadu_ps(rows_d[r] + u + c));
+          sa = _mm_add_ps(sa, _mm_loadu_ps(rows_a[r] + u + c));
+          k = _mm_add_ps(k, _mm_loadu_ps(rows_k[r] + u + c));
+        }
+      const __m128 some = _mm_cmpgt_ps(k, _mm_setzero_ps());
+      const __m128 fill_d = _mm_and_ps(some, _mm_div_ps(sd, k)), fill_a = _mm_and_ps(some, _mm_div_ps(sa, k));
+      // valid: the pixel's own k is 1.
+      const __m128 ok = _mm_cmpgt_ps(_mm_loadu_ps(k1 + u + 1), _mm_setzero_ps());
+      _mm_storeu_ps(dp + row + u, _mm_or_ps(_mm_and_ps(ok, _mm_loadu_ps(d1 + u + 1)), _mm_andnot_ps(ok, fill_d)));
+      _mm_storeu_ps(ap + row + u, _mm_or_ps(_mm_and_ps(ok, _mm_loadu_ps(a1 + u + 1)), _mm_andnot_ps(ok, fill_a)));
+    }
+    for (; u < w; ++u) {
+      float sd = 0.0f, sa = 0.0f, k = 0.0f;
+      sd += d0[u], sd += d0[u + 1], sd += d0[u + 2], sd += d1[u], sd += d1[u + 1], sd += d1[u + 2], sd += d2[u], sd += d2[u + 1], sd += d2[u + 2];
+      sa += a0[u], sa += a0[u + 1], sa += a0[u + 2], sa += a1[u], sa += a1[u + 1], sa += a1[u + 2], sa += a2[u], sa += a2[u + 1], sa += a2[u + 2];
+      k += k0[u], k += k0[u + 1], k += k0[u + 2], k += k1[u], k += k1[u + 1], k += k1[u + 2], k += k2[u], k += k2[u + 1], k += k2[u + 2];
+      const bool ok = valid[row + u] != 0;
+      // k counts to at most 9, exactly, as the integer count did.
+      const float fill_d = k > 0 ? sd / k : 0.0f, fill_a = k > 0 ? sa / k : 0.0f;
+      dp[row + u] = ok ? d1[u + 1] : fill_d;
+      ap[row + u] = ok ? a1[u + 1] : fill_a;
+    }
+  }
   auto magnitude = [&](const cv::Mat& image, std::vector<float>* out) {
     cv::Sobel(image, gx, CV_32F, 1, 0, 3, 1, 0, cv::BORDER_REPLICATE);
     cv::Sobel(image, gy, CV_32F, 0, 1, 3, 1, 0, cv::BORDER_REPLICATE);
@@ -644,22 +804,34 @@ void ComputeApi(const Frame& fr, Features* f) {
     const int b = static_cast<int>(a);
     bin[i] = static_cast<uint8_t>(std::min(255, b + (a - static_cast<float>(b) >= 0.5f)));
   }
-  int hist[257];
-  for (int u = 0; u < w; ++u) {
-    std::fill(hist, hist + 257, 0);
-    int count = 0;
-    for (int v = 0; v < h; ++v) {
-      const size_t i = static_cast<size_t>(v) * w + u;
-      if (!fr.valid[i]) continue;
-      ++hist[bin[i] + 1];
-      ++count;
+  // All columns at once, row by row: per column the count of each bin, then per bin the count
+  // below it (the same integers as a histogram per column; the column walks were strided and
+  // their loops short). hist[b * w + u]: pixels of column u below amplitude bin b.
+  thread_local std::vector<int32_t> hist_buf, count_buf;
+  hist_buf.assign(static_cast<size_t>(257) * w, 0);
+  count_buf.assign(static_cast<size_t>(w), 0);
+  int32_t* __restrict hist = hist_buf.data();
+  int32_t* __restrict count = count_buf.data();
+  const uint8_t* __restrict valid = fr.valid.data();
+  const uint8_t* __restrict bins = bin.data();
+  for (int v = 0; v < h; ++v) {
+    const size_t row = static_cast<size_t>(v) * w;
+    for (int u = 0; u < w; ++u) {
+      const int ok = valid[row + u] != 0;
+      hist[static_cast<size_t>(bins[row + u] + 1) * w + u] += ok;
+      count[u] += ok;
     }
-    if (count == 0) continue;
-    for (size_t b = 1; b < 257; ++b) hist[b] += hist[b - 1];  // hist[a] = count below a
-    for (int v = 0; v < h; ++v) {
-      const size_t i = static_cast<size_t>(v) * w + u;
-      if (fr.valid[i]) f->api[i] = static_cast<float>(hist[bin[i]]) / count;
-    }
+  }
+  for (size_t b = 1; b < 257; ++b) {
+    int32_t* __restrict cur = hist + b * w;
+    const int32_t* __restrict prev = hist + (b - 1) * w;
+    for (int u = 0; u < w; ++u) cur[u] += prev[u];
+  }
+  float* __restrict api = f->api.data();
+  for (int v = 0; v < h; ++v) {
+    const size_t row = static_cast<size_t>(v) * w;
+    for (int u = 0; u < w; ++u)
+      if (valid[row + u]) api[row + u] = static_cast<float>(hist[static_cast<size_t>(bins[row + u]) * w + u]) / count[u];
   }
 }
 

@@ -1,5 +1,6 @@
 // The paper's crop-specific segmentation steps (section 5.1) and the per-frame pipeline.
 #include <Eigen/Geometry>
+#include <emmintrin.h>
 #include <chrono>
 #include <ctime>
 #include <cmath>
@@ -19,81 +20,130 @@ using Mask = std::vector<uint8_t>;
 
 size_t Count(const Mask& m) { return static_cast<size_t>(std::count(m.begin(), m.end(), 1)); }
 
-// The rules combined with & instead of && (no branch per rule; the same result): the threshold
-// and wanted-pixel passes mispredicted on every rule. Measured with the other branchless passes
-// below (bench-tof, same run): heights and wanted pixels 0.20 -> 0.12 ms per frame (broccoli),
-// 0.77 -> 0.56 ms (green bean, with delta).
-bool PassesBesidesCurvature(const Thresholds& t, const Features& f, size_t i) {
-  return (f.gz[i] <= t.max_gz) & (f.gi[i] <= t.max_gi) & (f.nc[i] >= t.min_nc) & (f.api[i] >= t.min_api);
+// A rule set's bounds as floats that decide every float feature exactly as the double bound
+// does: x <= d exactly when x <= the largest float not above d (x >= d: the smallest float not
+// below d); NaN fails both. So the passes below compare in float, and vectorize.
+struct FloatRules {
+  float max_gz, max_gi, max_curvature, min_api;
+  int32_t min_nc;
+  bool curvature_rule;  // a curvature rule needs a defined delta (NaN fails); 1.0 means no rule
+};
+
+FloatRules Rules(const Thresholds& t) {
+  return {FloatAtMost(t.max_gz), FloatAtMost(t.max_gi), FloatAtMost(t.max_curvature), FloatAtLeast(t.min_api), t.min_nc, t.max_curvature < 1.0};
+}
+
+// out[i] = the pixel is valid and passes the rules, the curvature rule only `with_curvature`.
+// Branchless (& instead of &&: the rules mispredicted) over restrict pointers (a byte store
+// may alias anything, so through the vectors every pointer was reloaded per pixel; perf).
+void PassRules(const Frame& fr, const Features& f, const FloatRules& r, bool with_curvature, uint8_t* __restrict out) {
+  const size_t n = fr.size();
+  const uint8_t* __restrict valid = fr.valid.data();
+  const float* __restrict gz = f.gz.data();
+  const float* __restrict gi = f.gi.data();
+  const float* __restrict api = f.api.data();
+  const float* __restrict curvature = f.curvature.data();
+  const uint16_t* __restrict nc = f.nc.data();
+  const float max_gz = r.max_gz, max_gi = r.max_gi, min_api = r.min_api, max_curvature = r.max_curvature;
+  const int32_t min_nc = r.min_nc;
+  const bool no_curvature = !(with_curvature && r.curvature_rule);
+  // Sixteen pixels at a time with SSE2 (the x86-64 baseline; GCC's -O2 left the loop scalar):
+  // the same float comparisons, packed to bytes.
+  const __m128 vgz = _mm_set1_ps(max_gz), vgi = _mm_set1_ps(max_gi), vapi = _mm_set1_ps(min_api), vcu = _mm_set1_ps(max_curvature);
+  const __m128 all_curvature = no_curvature ? _mm_castsi128_ps(_mm_set1_epi32(-1)) : _mm_setzero_ps();
+  const __m128i nc_floor = _mm_set1_epi32(min_nc - 1), zero = _mm_setzero_si128(), one = _mm_set1_epi8(1);
+  size_t i = 0;
+  for (; i + 16 <= n; i += 16) {
+    __m128i pass[4];
+    const __m128i nc16[2] = {_mm_loadu_si128(reinterpret_cast<const __m128i*>(nc + i)),
+                             _mm_loadu_si128(reinterpret_cast<const __m128i*>(nc + i + 8))};
+    for (int g = 0; g < 4; ++g) {
+      const size_t j = i + 4 * static_cast<size_t>(g);
+      __m128 ok = _mm_and_ps(_mm_cmple_ps(_mm_loadu_ps(gz + j), vgz), _mm_cmple_ps(_mm_loadu_ps(gi + j), vgi));
+      ok = _mm_and_ps(ok, _mm_cmpge_ps(_mm_loadu_ps(api + j), vapi));
+      ok = _mm_and_ps(ok, _mm_or_ps(all_curvature, _mm_cmple_ps(_mm_loadu_ps(curvature + j), vcu)));
+      const __m128i counts = g % 2 ? _mm_unpackhi_epi16(nc16[g / 2], zero) : _mm_unpacklo_epi16(nc16[g / 2], zero);
+      pass[g] = _mm_and_si128(_mm_castps_si128(ok), _mm_cmpgt_epi32(counts, nc_floor));
+    }
+    const __m128i packed = _mm_packs_epi16(_mm_packs_epi32(pass[0], pass[1]), _mm_packs_epi32(pass[2], pass[3]));
+    const __m128i is_valid = _mm_xor_si128(_mm_cmpeq_epi8(_mm_loadu_si128(reinterpret_cast<const __m128i*>(valid + i)), zero), _mm_set1_epi8(-1));
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out + i), _mm_and_si128(_mm_and_si128(packed, is_valid), one));
+  }
+  for (; i < n; ++i)
+    out[i] = static_cast<uint8_t>((valid[i] != 0) & (gz[i] <= max_gz) & (gi[i] <= max_gi) & (static_cast<int32_t>(nc[i]) >= min_nc) &
+                                  (api[i] >= min_api) & (no_curvature | (curvature[i] <= max_curvature)));
 }
 
 Mask Threshold(const Frame& fr, const Features& f, const Thresholds& t) {
-  Mask m(fr.size(), 0);
-  // A curvature rule needs a defined delta (the paper: points without enough neighbours have
-  // no valid curvature, NaN fails); 1.0 means no rule. Without branches, as above.
-  const bool curvature_rule = t.max_curvature < 1.0;
-  for (size_t i = 0; i < m.size(); ++i)
-    m[i] = (fr.valid[i] != 0) & PassesBesidesCurvature(t, f, i) & (!curvature_rule | (f.curvature[i] <= t.max_curvature));
+  Mask m(fr.size());
+  PassRules(fr, f, Rules(t), true, m.data());
   return m;
 }
 
 cv::Mat AsMat(const Frame& fr, Mask& m) { return cv::Mat(fr.height, fr.width, CV_8U, m.data()); }
 
 // Removes 8-connected 2-D regions under `min_px` (and, when max_mean_gi is given, those whose
-// mean G_I is higher).
+// mean G_I is higher). By runs (LabelRuns8): the sums per region in pixel order, as before.
 void FilterRegions2d(const Frame& fr, const Features& f, int min_px, double max_mean_gi, Mask* m) {
-  cv::Mat labels, stats, centroids;
-  const int count = cv::connectedComponentsWithStats(AsMat(fr, *m), labels, stats, centroids, 8, CV_32S);
-  std::vector<double> gi_sum(static_cast<size_t>(count), 0.0);
-  const int32_t* lab = labels.ptr<int32_t>(0);
-  if (max_mean_gi < 1e9)
-    for (size_t i = 0; i < m->size(); ++i)
-      if (lab[i]) gi_sum[static_cast<size_t>(lab[i])] += f.gi[i];  // the background's sum is not used
-  std::vector<uint8_t> keep(static_cast<size_t>(count), 1);
-  for (int c = 1; c < count; ++c) {
-    const int area = stats.at<int>(c, cv::CC_STAT_AREA);
-    keep[static_cast<size_t>(c)] = area >= min_px && (max_mean_gi >= 1e9 || gi_sum[static_cast<size_t>(c)] / area <= max_mean_gi);
+  thread_local Runs runs;
+  thread_local std::vector<int32_t> area;
+  thread_local std::vector<double> gi_sum;
+  thread_local std::vector<uint8_t> keep;
+  LabelRuns8(m->data(), fr.width, fr.height, &runs);
+  const size_t count = static_cast<size_t>(runs.count);
+  area.assign(count, 0);
+  gi_sum.assign(count, 0.0);
+  const float* __restrict gi = f.gi.data();
+  const bool mean_rule = max_mean_gi < 1e9;
+  for (size_t k = 0; k < runs.size(); ++k) {
+    const size_t c = static_cast<size_t>(runs.label[k]);
+    area[c] += runs.end[k] - runs.begin[k];
+    if (mean_rule) {
+      double sum = gi_sum[c];
+      for (int32_t i = runs.begin[k]; i < runs.end[k]; ++i) sum += gi[i];
+      gi_sum[c] = sum;
+    }
   }
-  for (size_t i = 0; i < m->size(); ++i)
-    if ((*m)[i]) (*m)[i] = keep[static_cast<size_t>(lab[i])];
+  keep.assign(count, 1);
+  for (size_t c = 1; c < count; ++c) keep[c] = area[c] >= min_px && (!mean_rule || gi_sum[c] / area[c] <= max_mean_gi);
+  uint8_t* mask = m->data();
+  for (size_t k = 0; k < runs.size(); ++k)
+    if (!keep[static_cast<size_t>(runs.label[k])]) std::fill(mask + runs.begin[k], mask + runs.end[k], 0);
 }
 
 // Removes 8-connected 2-D regions whose median G_I or G_z is above the bound (0: no bound).
+// The median of a region's n values (the element at n / 2 in sorted order) is above a bound
+// exactly when at most n / 2 of them are at or below it, so counts decide, without gathering
+// and selecting (nth_element was ~2.5 % of a green-bean frame, perf).
 void FilterRegionsMedian(const Frame& fr, const Features& f, double max_gi, double max_gz, Mask* m) {
-  cv::Mat labels;
-  const int count = cv::connectedComponents(AsMat(fr, *m), labels, 8, CV_32S);
+  thread_local Runs runs;
+  thread_local std::vector<int32_t> size, gi_low, gz_low;
+  LabelRuns8(m->data(), fr.width, fr.height, &runs);
+  const size_t count = static_cast<size_t>(runs.count);
   if (count <= 1) return;
-  const int32_t* lab = labels.ptr<int32_t>(0);
-  // The gradients of each region in one array, grouped by region (a counting sort).
-  thread_local std::vector<int32_t> offset;
-  thread_local std::vector<float> gi, gz;
-  offset.assign(static_cast<size_t>(count) + 1, 0);
-  for (size_t i = 0; i < m->size(); ++i) ++offset[static_cast<size_t>(lab[i]) + 1];
-  offset[1] = 0;  // the background is not gathered
-  for (size_t c = 1; c <= static_cast<size_t>(count); ++c) offset[c] += offset[c - 1];
-  gi.resize(static_cast<size_t>(offset[static_cast<size_t>(count)]));
-  gz.resize(gi.size());
-  {
-    std::vector<int32_t> fill(offset.begin(), offset.end() - 1);
-    for (size_t i = 0; i < m->size(); ++i)
-      if (lab[i] > 0) {
-        const size_t k = static_cast<size_t>(fill[static_cast<size_t>(lab[i])]++);
-        gi[k] = f.gi[i];
-        gz[k] = f.gz[i];
-      }
+  size.assign(count, 0);
+  gi_low.assign(count, 0);
+  gz_low.assign(count, 0);
+  const float* __restrict gi = f.gi.data();
+  const float* __restrict gz = f.gz.data();
+  for (size_t k = 0; k < runs.size(); ++k) {
+    const size_t c = static_cast<size_t>(runs.label[k]);
+    int32_t low_i = 0, low_z = 0;
+    for (int32_t i = runs.begin[k]; i < runs.end[k]; ++i) {
+      low_i += gi[i] <= max_gi;
+      low_z += gz[i] <= max_gz;
+    }
+    size[c] += runs.end[k] - runs.begin[k];
+    gi_low[c] += low_i;
+    gz_low[c] += low_z;
   }
-  auto median = [](std::vector<float>& v, int32_t a, int32_t b) {
-    const auto first = v.begin() + a, mid = first + (b - a) / 2;
-    std::nth_element(first, mid, v.begin() + b);
-    return *mid;
-  };
-  std::vector<uint8_t> keep(static_cast<size_t>(count), 1);
-  for (size_t c = 1; c < static_cast<size_t>(count); ++c) {
-    const int32_t a = offset[c], b = offset[c + 1];
-    keep[c] = !((max_gi > 0 && median(gi, a, b) > max_gi) || (max_gz > 0 && median(gz, a, b) > max_gz));
+  uint8_t* mask = m->data();
+  for (size_t k = 0; k < runs.size(); ++k) {
+    const size_t c = static_cast<size_t>(runs.label[k]);
+    const int32_t mid = size[c] / 2;
+    const bool drop = (max_gi > 0 && gi_low[c] <= mid) || (max_gz > 0 && gz_low[c] <= mid);
+    if (drop) std::fill(mask + runs.begin[k], mask + runs.end[k], 0);
   }
-  for (size_t i = 0; i < m->size(); ++i)
-    if ((*m)[i]) (*m)[i] = keep[static_cast<size_t>(lab[i])];
 }
 
 // Adds to `m` every 3-D neighbour that `allowed` accepts, repeatedly: until nothing changes
@@ -136,15 +186,17 @@ void Grow3d(const Features& f, int rounds, Mask* m, Allowed allowed, const std::
     for (size_t e = 0; e < front_size; ++e) {
       const int32_t p = front[e];
       bool refused = false;
+      // Without branches: whether a neighbour is already in the mask mispredicted (perf).
+      // A neighbour added here is in the mask for the next one at once, as before.
       for (int32_t k = start[static_cast<size_t>(p)]; k < start[static_cast<size_t>(p) + 1]; ++k) {
         const int32_t q = adj[static_cast<size_t>(k)];
-        if (mask[static_cast<size_t>(q)]) continue;
-        if (!allowed(p, q)) {
-          refused = true;
-          continue;
-        }
-        mask[static_cast<size_t>(q)] = 1;
-        next[next_size++] = q;
+        const bool free = !mask[static_cast<size_t>(q)];
+        const bool ok = allowed(p, q);
+        const bool add = free & ok;
+        refused |= free & !ok;
+        mask[static_cast<size_t>(q)] |= static_cast<uint8_t>(add);
+        next[next_size] = q;
+        next_size += add;
       }
       out[out_size] = p;
       out_size += refused;
@@ -193,7 +245,7 @@ Mask SegmentGreenBean(const Frame& fr, const Features& f, const GreenBeanOptions
   const double max_gz = o.boundary_max_gz, max_gi = o.boundary_max_gi;
   Grow3d(f, o.boundary_iterations, &s1, [=](int32_t p, int32_t q) {
     const size_t pi = static_cast<size_t>(p), qi = static_cast<size_t>(q);
-    return valid[qi] && std::abs(z[qi] - z[pi]) <= dz && gz[qi] <= max_gz && gi[qi] <= max_gi;
+    return (valid[qi] != 0) & (std::abs(z[qi] - z[pi]) <= dz) & (gz[qi] <= max_gz) & (gi[qi] <= max_gi);
   }, &border, nullptr);
   // Ours, after the paper's step 5: its step-2 smoothness rule applied to the recovered leaves.
   // A final 2-D region whose median G_I or G_z is above these is rough background (a weed grown
@@ -329,34 +381,53 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
   ComputeApi(fr, &f);
   const auto t4 = Clock::now();
   const size_t n = fr.size();
-  r.height_m.assign(n, std::numeric_limits<float>::quiet_NaN());
+  r.height_m.resize(n);
   thread_local std::vector<float> height_mm;
-  height_mm.assign(n, 0.0f);
+  height_mm.resize(n);
   const Eigen::Matrix4f m = world_from_camera.cast<float>();
   // Computed everywhere and selected (no branch on the valid mask, which mispredicts; the
-  // invalid pixels' values are discarded). Measurably faster, see PassesBesidesCurvature.
+  // invalid pixels' values are discarded). Measurably faster, see PassRules.
   const float m20 = m(2, 0), m21 = m(2, 1), m22 = m(2, 2), m23 = m(2, 3);
   const float nan = std::numeric_limits<float>::quiet_NaN();
-  for (size_t i = 0; i < n; ++i) {
-    const float z = m20 * fr.x[i] + m21 * fr.y[i] + m22 * fr.z[i] + m23;
-    r.height_m[i] = fr.valid[i] ? z : nan;
-    height_mm[i] = fr.valid[i] ? z * 1000.0f : 0.0f;
+  {
+    // Through restrict pointers, so that it vectorizes (see PassRules).
+    const float* __restrict X = fr.x.data();
+    const float* __restrict Y = fr.y.data();
+    const float* __restrict Z = fr.z.data();
+    const uint8_t* __restrict valid = fr.valid.data();
+    float* __restrict height = r.height_m.data();
+    float* __restrict hmm = height_mm.data();
+    for (size_t i = 0; i < n; ++i) {
+      const float z = m20 * X[i] + m21 * Y[i] + m22 * Z[i] + m23;
+      height[i] = valid[i] ? z : nan;
+      hmm[i] = valid[i] ? z * 1000.0f : 0.0f;
+    }
   }
   // Ours, not the paper's: a crop pixel stands above the soil. Points lower than
   // min_crop_height_m take no part in S1/S2 or any growing step (0 = the paper). The frame's
   // own mask is narrowed for the crop steps and restored for the labels (no frame copy).
   const std::vector<uint8_t> all_valid = fr.valid;
-  if (o.min_crop_height_m > 0)
-    for (size_t i = 0; i < n; ++i)
-      fr.valid[i] = static_cast<uint8_t>(fr.valid[i] & !(r.height_m[i] < o.min_crop_height_m));
+  if (o.min_crop_height_m > 0) {
+    // h < d exactly when h < the smallest float not below d (FloatAtLeast); NaN fails both.
+    const float min_height = FloatAtLeast(o.min_crop_height_m);
+    uint8_t* __restrict valid = fr.valid.data();
+    const float* __restrict height = r.height_m.data();
+    for (size_t i = 0; i < n; ++i) valid[i] = static_cast<uint8_t>(valid[i] & !(height[i] < min_height));
+  }
   const Thresholds* sets[2] = {crop == Crop::kBroccoli ? &o.broccoli.s1 : &o.greenbean.s1,
                                crop == Crop::kBroccoli ? &o.broccoli.s2 : &o.greenbean.s2};
   if (!pcl_baseline && (sets[0]->max_curvature < 1.0 || sets[1]->max_curvature < 1.0)) {
-    thread_local std::vector<uint8_t> wanted;
-    wanted.assign(n, 0);
-    const bool rule[2] = {sets[0]->max_curvature < 1.0, sets[1]->max_curvature < 1.0};
-    for (size_t i = 0; i < n; ++i)
-      wanted[i] = (fr.valid[i] != 0) & ((rule[0] & PassesBesidesCurvature(*sets[0], f, i)) | (rule[1] & PassesBesidesCurvature(*sets[1], f, i)));
+    thread_local std::vector<uint8_t> wanted, other;
+    wanted.resize(n);
+    other.resize(n);
+    const FloatRules rules[2] = {Rules(*sets[0]), Rules(*sets[1])};
+    // A set without a curvature rule asks for no delta.
+    if (rules[0].curvature_rule) PassRules(fr, f, rules[0], false, wanted.data());
+    else std::fill(wanted.begin(), wanted.end(), 0);
+    if (rules[1].curvature_rule) {
+      PassRules(fr, f, rules[1], false, other.data());
+      for (size_t i = 0; i < n; ++i) wanted[i] |= other[i];
+    }
     ComputeCurvature(fr, o, wanted, &f);
   }
   const auto t4c = Clock::now();
@@ -367,30 +438,46 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
   if (crop == Crop::kBroccoli && o.broccoli.min_plant_area_cm2 > 0) {
     // Ours, not the paper's: a broccoli plant is big; a crop component whose top-view area is
     // under min_plant_area_cm2 and that the left/right image edge does not cut is a weed.
-    cv::Mat lab, stats, centroids;
-    const int count = cv::connectedComponentsWithStats(cv::Mat(fr.height, fr.width, CV_8U, crop_mask.data()), lab, stats, centroids, 8, CV_32S);
-    std::vector<double> area(static_cast<size_t>(count), 0.0);
+    // By runs (LabelRuns8), the areas summed in pixel order as before.
+    thread_local Runs runs;
+    thread_local std::vector<double> area;
+    thread_local std::vector<uint8_t> cut;
+    LabelRuns8(crop_mask.data(), fr.width, fr.height, &runs);
+    const size_t count = static_cast<size_t>(runs.count);
+    area.assign(count, 0.0);
+    cut.assign(count, 0);
     const double f_px = f.focal_px > 0 ? f.focal_px : 223.0;
     const Eigen::Vector3f up(m(2, 0), m(2, 1), m(2, 2));
-    const int32_t* l = lab.ptr<int32_t>(0);
-    for (size_t i = 0; i < n; ++i) {
-      if (!l[i]) continue;
-      const Eigen::Vector3f p(fr.x[i], fr.y[i], fr.z[i]);
-      const double denom = std::max(std::abs(static_cast<double>(p.dot(up))), 0.2 * p.norm());
-      area[static_cast<size_t>(l[i])] += (p.z() / f_px) * (p.z() / f_px) * p.z() / denom;
+    const int w = fr.width;
+    for (size_t k = 0; k < runs.size(); ++k) {
+      const size_t c = static_cast<size_t>(runs.label[k]);
+      const int32_t b = runs.begin[k], e = runs.end[k];
+      cut[c] |= static_cast<uint8_t>(b % w == 0 || (e - 1) % w == w - 1);
+      double sum = area[c];
+      for (int32_t i = b; i < e; ++i) {
+        const Eigen::Vector3f p(fr.x[static_cast<size_t>(i)], fr.y[static_cast<size_t>(i)], fr.z[static_cast<size_t>(i)]);
+        const double denom = std::max(std::abs(static_cast<double>(p.dot(up))), 0.2 * p.norm());
+        sum += (p.z() / f_px) * (p.z() / f_px) * p.z() / denom;
+      }
+      area[c] = sum;
     }
-    for (size_t i = 0; i < n; ++i) {
-      const int c = l[i];
-      if (!c) continue;
-      const int left = stats.at<int>(c, cv::CC_STAT_LEFT), width = stats.at<int>(c, cv::CC_STAT_WIDTH);
-      const bool cut = left == 0 || left + width >= fr.width;
-      if (!cut && area[static_cast<size_t>(c)] * 1e4 < o.broccoli.min_plant_area_cm2) crop_mask[i] = 0;
+    for (size_t k = 0; k < runs.size(); ++k) {
+      const size_t c = static_cast<size_t>(runs.label[k]);
+      if (!cut[c] && area[c] * 1e4 < o.broccoli.min_plant_area_cm2) std::fill(crop_mask.data() + runs.begin[k], crop_mask.data() + runs.end[k], 0);
     }
   }
   r.labels.resize(n);
-  for (size_t i = 0; i < n; ++i) {
-    const uint8_t label = crop_mask[i] ? 6 : (r.height_m[i] > o.weed_min_height_m ? 5 : 3);
-    r.labels[i] = fr.valid[i] ? label : 0;
+  {
+    // In float (h > d exactly when h > FloatAtMost(d)) over restrict pointers, so it vectorizes.
+    const float weed_floor = FloatAtMost(o.weed_min_height_m);
+    const uint8_t* __restrict cm = crop_mask.data();
+    const uint8_t* __restrict valid = fr.valid.data();
+    const float* __restrict height = r.height_m.data();
+    uint8_t* __restrict labels = r.labels.data();
+    for (size_t i = 0; i < n; ++i) {
+      const uint8_t label = cm[i] ? 6 : (height[i] > weed_floor ? 5 : 3);
+      labels[i] = valid[i] ? label : 0;
+    }
   }
   const auto t5 = Clock::now();
   r.focal_px = f.focal_px;

@@ -15,6 +15,7 @@
 #include <spdlog/spdlog.h>
 
 #include "phenopod/segment/crop_stage.h"
+#include "crop_regions.h"
 
 namespace phenopod::crop {
 namespace {
@@ -174,6 +175,16 @@ void VoteScalar(const VoteInto& t) {
   }
 }
 
+// For an 8-bit mask, its bits as eight bytes 0/1 (VoteAvx2's counters).
+struct BitBytes {
+  alignas(8) uint8_t bytes[256][8];
+  BitBytes() {
+    for (int m = 0; m < 256; ++m)
+      for (int b = 0; b < 8; ++b) bytes[m][b] = static_cast<uint8_t>((m >> b) & 1);
+  }
+};
+const BitBytes kBitBytes;
+
 // Eight voters at a time (AVX2, chosen at run time): the same float operations in the same
 // order as Eigen's product (((m0 x + m1 y) + m2 z) + m3, no FMA) and the pinhole above, so the
 // same votes; the frame-g lookups are masked gathers. Measured faster than VoteScalar, with
@@ -203,10 +214,13 @@ __attribute__((target("avx2"))) void VoteAvx2(const VoteInto& t) {
     const int hits = _mm256_movemask_ps(_mm256_castsi256_ps(hit));
     if (!hits) continue;
     const int crops = hits & _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(lab, six)));
-    for (int b = 0; b < 8; ++b) {
-      t.views[e + b] += (hits >> b) & 1;
-      t.crop_views[e + b] += (crops >> b) & 1;
-    }
+    // The eight counters at once: each mask bit as a byte (table), added in one 8-byte step.
+    const __m128i add_views = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(kBitBytes.bytes[hits]));
+    const __m128i add_crop = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(kBitBytes.bytes[crops]));
+    __m128i* views = reinterpret_cast<__m128i*>(t.views + e);
+    __m128i* crop_views = reinterpret_cast<__m128i*>(t.crop_views + e);
+    _mm_storel_epi64(views, _mm_add_epi8(_mm_loadl_epi64(views), add_views));
+    _mm_storel_epi64(crop_views, _mm_add_epi8(_mm_loadl_epi64(crop_views), add_crop));
   }
   VoteInto rest = t;
   rest.x += e, rest.y += e, rest.z += e, rest.count -= e, rest.views += e, rest.crop_views += e;
@@ -224,6 +238,79 @@ double TopViewArea(const Frame& fr, size_t i, const Eigen::Vector3f& up_cam, dou
   return s * s * p.z() / denom;
 }
 
+namespace {
+
+// TopViewArea of count points (camera frame, SoA), four at a time with AVX2: the same float
+// and double operations in the same order (Eigen's dot and norm of a 3-vector sum as
+// a + (b + c)), so the same terms. The scalar calls were ~3.5 % of a green-bean frame (perf).
+__attribute__((target("avx2"))) void TopViewAreasAvx2(const float* x, const float* y, const float* z, size_t count, const Eigen::Vector3f& up,
+                                                      double focal_px, double* out) {
+  const __m128 ux = _mm_set1_ps(up.x()), uy = _mm_set1_ps(up.y()), uz = _mm_set1_ps(up.z());
+  const __m256d abs_mask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL)), fifth = _mm256_set1_pd(0.2),
+                focal = _mm256_set1_pd(focal_px);
+  size_t e = 0;
+  for (; e + 4 <= count; e += 4) {
+    const __m128 px = _mm_loadu_ps(x + e), py = _mm_loadu_ps(y + e), pz = _mm_loadu_ps(z + e);
+    const __m128 dot = _mm_add_ps(_mm_mul_ps(px, ux), _mm_add_ps(_mm_mul_ps(py, uy), _mm_mul_ps(pz, uz)));
+    const __m128 norm = _mm_sqrt_ps(_mm_add_ps(_mm_mul_ps(px, px), _mm_add_ps(_mm_mul_ps(py, py), _mm_mul_ps(pz, pz))));
+    const __m256d a = _mm256_and_pd(_mm256_cvtps_pd(dot), abs_mask), b = _mm256_mul_pd(fifth, _mm256_cvtps_pd(norm));
+    const __m256d denom = _mm256_blendv_pd(a, b, _mm256_cmp_pd(a, b, _CMP_LT_OQ));  // std::max(a, b)
+    const __m256d zd = _mm256_cvtps_pd(pz), sd = _mm256_div_pd(zd, focal);
+    _mm256_storeu_pd(out + e, _mm256_div_pd(_mm256_mul_pd(_mm256_mul_pd(sd, sd), zd), denom));
+  }
+  for (; e < count; ++e) {
+    const Eigen::Vector3f p(x[e], y[e], z[e]);
+    const double denom = std::max(std::abs(static_cast<double>(p.dot(up))), 0.2 * p.norm());
+    const double sc = p.z() / focal_px;
+    out[e] = sc * sc * p.z() / denom;
+  }
+}
+
+// For an 8-bit mask, the indices of its set bits, packed first (CompactVotersAvx2).
+struct LaneTable8 {
+  alignas(32) int32_t lanes[256][8];
+  LaneTable8() {
+    for (int m = 0; m < 256; ++m) {
+      int k = 0;
+      for (int b = 0; b < 8; ++b)
+        if (m & (1 << b)) lanes[m][k++] = b;
+      for (int b = k; b < 8; ++b) lanes[m][b] = 0;
+    }
+  }
+};
+const LaneTable8 kLanes8;
+
+// The vote's per-pixel set-up eight pixels at a time (AVX2): every pixel's own view, and the
+// voters (labelled, at least min_height high: height >= the double bound, via FloatAtLeast)
+// packed with their points by a lane table, in pixel order. The scalar loop's data-dependent
+// stores were ~2.5 % of a green-bean frame (perf). Returns how many pixels it did (a multiple
+// of 8); the caller finishes the rest.
+__attribute__((target("avx2"))) size_t CompactVotersAvx2(const uint8_t* snap, const float* height, const float* x, const float* y,
+                                                         const float* z, size_t n, float min_height, uint8_t* views, uint8_t* crop_views,
+                                                         int32_t* voters, float* px, float* py, float* pz, size_t* count) {
+  const __m256 floor = _mm256_set1_ps(min_height);
+  const __m128i zero = _mm_setzero_si128(), six = _mm_set1_epi8(6), one = _mm_set1_epi8(1);
+  size_t k = *count, i = 0;
+  for (; i + 8 <= n; i += 8) {
+    const __m128i label = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(snap + i));
+    const __m128i labelled = _mm_xor_si128(_mm_cmpeq_epi8(label, zero), _mm_set1_epi8(-1));
+    _mm_storel_epi64(reinterpret_cast<__m128i*>(views + i), _mm_and_si128(labelled, one));
+    _mm_storel_epi64(reinterpret_cast<__m128i*>(crop_views + i), _mm_and_si128(_mm_cmpeq_epi8(label, six), one));
+    const int high = _mm256_movemask_ps(_mm256_cmp_ps(_mm256_loadu_ps(height + i), floor, _CMP_GE_OQ));
+    const int mask = high & (_mm_movemask_epi8(labelled) & 0xff);
+    const __m256i lanes = _mm256_load_si256(reinterpret_cast<const __m256i*>(kLanes8.lanes[mask]));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(voters + k), _mm256_add_epi32(_mm256_set1_epi32(static_cast<int32_t>(i)), lanes));
+    _mm256_storeu_ps(px + k, _mm256_permutevar8x32_ps(_mm256_loadu_ps(x + i), lanes));
+    _mm256_storeu_ps(py + k, _mm256_permutevar8x32_ps(_mm256_loadu_ps(y + i), lanes));
+    _mm256_storeu_ps(pz + k, _mm256_permutevar8x32_ps(_mm256_loadu_ps(z + i), lanes));
+    k += static_cast<size_t>(__builtin_popcount(static_cast<unsigned>(mask)));
+  }
+  *count = k;
+  return i;
+}
+
+}  // namespace
+
 TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const PinholeIntrinsics& k, const CropOptions& o) {
   TrackSummary summary;
   const double min_area_cm2 = crop == Crop::kBroccoli ? o.broccoli.min_track_area_cm2 : 0.0;
@@ -233,11 +320,16 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
   const size_t nf = pass.size();
   std::vector<FrameComponents> fc(nf);
   std::vector<int> base(nf + 1, 0);  // global node id = base[frame] + comp
+  const bool avx2 = CropUsesAvx2();
   // The per-pixel loops below read and write through local restrict pointers, without branches
   // on the labels: through the vectors, every uint8_t store made the compiler reload the frame's
   // size and data pointers (a char may alias them), and the label tests mispredicted (perf).
+  // Components by runs (LabelRuns8: OpenCV's components, numbered the same way, by their first
+  // pixel), their pixels in pixel order straight from the runs.
   std::vector<uint8_t> crop_px;
-  std::vector<int32_t> offset, order;
+  Runs runs;
+  std::vector<int32_t> size, renumber;
+  std::vector<double> terms;
   for (size_t f = 0; f < nf; ++f) {
     const Frame& fr = *pass[f].frame;
     const size_t n = fr.size();
@@ -247,40 +339,50 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
       uint8_t* __restrict cp = crop_px.data();
       for (size_t i = 0; i < n; ++i) cp[i] = labels[i] == 6;
     }
-    cv::Mat lab;
-    const int count = cv::connectedComponents(cv::Mat(fr.height, fr.width, CV_8U, crop_px.data()), lab, 8, CV_32S);
-    int32_t* __restrict l = lab.ptr<int32_t>(0);
-    // Each component's pixels in pixel order, by a counting sort (was a push_back per pixel).
-    offset.assign(static_cast<size_t>(count) + 1, 0);
-    for (size_t i = 0; i < n; ++i) ++offset[static_cast<size_t>(l[i]) + 1];
-    for (size_t c = 1; c <= static_cast<size_t>(count); ++c) offset[c] += offset[c - 1];
-    order.resize(n);
-    {
-      std::vector<int32_t> fill(offset.begin(), offset.end() - 1);
-      for (size_t i = 0; i < n; ++i) order[static_cast<size_t>(fill[static_cast<size_t>(l[i])]++)] = static_cast<int32_t>(i);
+    LabelRuns8(crop_px.data(), fr.width, fr.height, &runs);
+    const size_t count = static_cast<size_t>(runs.count);
+    size.assign(count, 0);
+    for (size_t q = 0; q < runs.size(); ++q) size[static_cast<size_t>(runs.label[q])] += runs.end[q] - runs.begin[q];
+    renumber.assign(count, 0);
+    std::vector<Component>& comps = fc[f].comps;
+    for (size_t c = 1; c < count; ++c) {
+      if (static_cast<double>(size[c]) < o.min_detection_px) continue;
+      comps.emplace_back();
+      comps.back().pixels.reserve(static_cast<size_t>(size[c]));
+      renumber[c] = static_cast<int32_t>(comps.size());
     }
-    std::vector<int32_t> renumber(static_cast<size_t>(count), 0);
+    cv::Mat lab(fr.height, fr.width, CV_32S, cv::Scalar(0));
+    int32_t* __restrict l = lab.ptr<int32_t>(0);
+    for (size_t q = 0; q < runs.size(); ++q) {
+      const int32_t id = renumber[static_cast<size_t>(runs.label[q])];
+      if (!id) continue;
+      std::vector<int32_t>& px = comps[static_cast<size_t>(id) - 1].pixels;
+      for (int32_t i = runs.begin[q]; i < runs.end[q]; ++i) {
+        l[i] = id;
+        px.push_back(i);
+      }
+    }
     const Eigen::Vector3f up = pass[f].pose.topLeftCorner<3, 3>().row(2).transpose().cast<float>();
-    for (int c = 1; c < count; ++c) {
-      const size_t a = static_cast<size_t>(offset[static_cast<size_t>(c)]), b = static_cast<size_t>(offset[static_cast<size_t>(c) + 1]);
-      if (static_cast<double>(b - a) < o.min_detection_px) continue;
-      Component comp;
-      comp.pixels.assign(order.begin() + static_cast<long>(a), order.begin() + static_cast<long>(b));
-      for (int32_t i : comp.pixels) comp.area_m2 += TopViewArea(fr, static_cast<size_t>(i), up, k.fx);
-      comp.x.resize(comp.pixels.size()), comp.y.resize(comp.pixels.size()), comp.z.resize(comp.pixels.size());
-      for (size_t e = 0; e < comp.pixels.size(); ++e) {
+    for (Component& comp : comps) {
+      const size_t m = comp.pixels.size();
+      comp.x.resize(m), comp.y.resize(m), comp.z.resize(m);
+      for (size_t e = 0; e < m; ++e) {
         const size_t i = static_cast<size_t>(comp.pixels[e]);
         comp.x[e] = fr.x[i];
         comp.y[e] = fr.y[i];
         comp.z[e] = fr.z[i];
       }
-      fc[f].comps.push_back(std::move(comp));
-      renumber[static_cast<size_t>(c)] = static_cast<int32_t>(fc[f].comps.size());
+      // The areas summed in pixel order, as before.
+      if (avx2) {
+        terms.resize(m);
+        TopViewAreasAvx2(comp.x.data(), comp.y.data(), comp.z.data(), m, up, k.fx, terms.data());
+        for (size_t e = 0; e < m; ++e) comp.area_m2 += terms[e];
+      } else {
+        for (int32_t i : comp.pixels) comp.area_m2 += TopViewArea(fr, static_cast<size_t>(i), up, k.fx);
+      }
     }
-    const int32_t* __restrict rn = renumber.data();
-    for (size_t i = 0; i < n; ++i) l[i] = rn[l[i]];
     fc[f].labels = lab;
-    base[f + 1] = base[f] + static_cast<int>(fc[f].comps.size());
+    base[f + 1] = base[f] + static_cast<int>(comps.size());
   }
   const int nodes = base[nf];
   std::vector<int> parent(static_cast<size_t>(nodes));
@@ -293,7 +395,6 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
   // and those that do (a link).
   std::vector<int> seen(static_cast<size_t>(nodes), 0), confirmed(static_cast<size_t>(nodes), 0);
   const size_t span = static_cast<size_t>(o.track_frames);
-  const bool avx2 = CropUsesAvx2();
   for (size_t f = 0; f < nf; ++f) {
     for (size_t g = f > span ? f - span : 0; g < nf && g <= f + span; ++g) {
       if (g == f) continue;
@@ -350,7 +451,7 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
       }
       summary.flicker_components += flicker;
       ++summary.rejected_components;
-      {
+      if (spdlog::should_log(spdlog::level::debug)) {
         double su = 0, sv = 0;
         for (int32_t i : fc[f].comps[c].pixels) su += i % pass[f].frame->width, sv += i / pass[f].frame->width;
         const double n = static_cast<double>(fc[f].comps[c].pixels.size());
@@ -379,7 +480,18 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
     const uint8_t* __restrict labels = pass[f].result->labels.data();
     const uint8_t* __restrict valid = pass[f].frame->valid.data();
     uint8_t* __restrict snap = snapshot[f].data();
-    for (size_t i = 0; i < n; ++i) snap[i] = valid[i] ? labels[i] : 0;
+    size_t i = 0;
+    for (; i + 16 <= n; i += 16) {  // SSE2: GCC's -O2 left the byte select scalar
+      const __m128i invalid = _mm_cmpeq_epi8(_mm_loadu_si128(reinterpret_cast<const __m128i*>(valid + i)), _mm_setzero_si128());
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(snap + i), _mm_andnot_si128(invalid, _mm_loadu_si128(reinterpret_cast<const __m128i*>(labels + i))));
+    }
+    for (; i < n; ++i) snap[i] = valid[i] ? labels[i] : 0;
+  }
+  uint16_t need[256];
+  for (int v = 0; v < 256; ++v) {
+    int c = 0;
+    while (!(c >= vote * v)) ++c;
+    need[v] = static_cast<uint16_t>(c);
   }
   std::vector<uint8_t> views, crop_views;
   std::vector<int32_t> voters;           // the pixels that take part, in pixel order
@@ -402,7 +514,9 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
       uint8_t *__restrict vw = views.data(), *__restrict crop_vw = crop_views.data();
       int32_t* __restrict vt = voters.data();
       float *__restrict px = vx.data(), *__restrict py = vy.data(), *__restrict pz = vz.data();
-      for (size_t i = 0; i < n; ++i) {
+      size_t i = 0;
+      if (avx2) i = CompactVotersAvx2(snap, height, x, y, z, n, FloatAtLeast(min_crop_height), vw, crop_vw, vt, px, py, pz, &count);
+      for (; i < n; ++i) {
         const uint8_t label = snap[i];  // 0 where invalid
         vw[i] = label != 0;
         crop_vw[i] = label == 6;
@@ -435,12 +549,15 @@ TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const 
       const uint8_t *__restrict vw = views.data(), *__restrict crop_vw = crop_views.data();
       const float* __restrict height = res.height_m.data();
       uint8_t* __restrict labels = res.labels.data();
-      const double weed_min_height = o.weed_min_height_m;
+      // In float and integers, the same decisions: h >= d as h >= FloatAtLeast(d), h > d as
+      // h > FloatAtMost(d), and crop views >= vote x views as crop views >= need[views], the
+      // smallest integer not below vote x views (the double conversions per pixel, perf).
+      const float crop_floor = FloatAtLeast(min_crop_height), weed_floor = FloatAtMost(o.weed_min_height_m);
       long became_crop = 0, became_background = 0;
       for (size_t i = 0; i < n; ++i) {
-        const double hi = static_cast<double>(height[i]);
-        const bool is_crop = (hi >= min_crop_height) & (crop_vw[i] >= vote * vw[i]);
-        const uint8_t label = is_crop ? 6 : (hi > weed_min_height ? 5 : 3);
+        const float hi = height[i];
+        const bool is_crop = (hi >= crop_floor) & (crop_vw[i] >= need[vw[i]]);
+        const uint8_t label = is_crop ? 6 : (hi > weed_floor ? 5 : 3);
         const bool seen = vw[i] != 0;
         became_crop += seen & (label == 6) & (labels[i] != 6);
         became_background += seen & (label != 6) & (labels[i] == 6);
