@@ -81,6 +81,8 @@ void StemWidthOptions::Declare(OptionSet& s) {
   s.Add("track.max_missed", &track_max_missed, "frames a track may go unseen", AtLeast(0));
   s.Add("track.merge_m", &track_merge_m, "tracks this close along the row, never seen in the same frame, are one stem (0 = off)", AtLeast(0.0));
   s.Add("track.min_spacing_m", &min_spacing_m, "of two stems closer than this along the row, the one seen in fewer frames is dropped (0 = off)", AtLeast(0.0));
+  s.Add("track.distinct_spacing_m", &distinct_spacing_m, "two stems nearer than track.min_spacing_m but this far apart, each centred on its own LIDAR returns, are both kept (0 = off)", AtLeast(0.0));
+  s.Add("track.distinct_lidar_offset", &distinct_lidar_offset, "centring offset (track.max_lidar_offset's measure) at most this counts as centred for track.distinct_spacing_m and ranks first", AtLeast(0.0));
   s.Add("track.max_width_change", &track_max_width_change, "a detection whose width differs from a track's median by more than this fraction is not that track's (0 = off)", AtLeast(0.0));
   s.Add("track.max_lidar_gap_m", &track_max_lidar_gap_m, "a track farther than this (median over its frames) from the LIDAR's row returns is not a stem (0 = off)", AtLeast(0.0));
   s.Add("track.max_lean", &track_max_lean, "a track whose median lean in the image (du/dv) is larger is a leaf, not a stem (0 = off)", AtLeast(0.0));
@@ -296,6 +298,27 @@ LidarCentre CentreAtDepth(const std::vector<LidarSupportFrame>& frames, double l
 }
 
 }  // namespace
+
+std::vector<size_t> KeepSpacedStems(const std::vector<SpacedStem>& stems, double min_spacing, double distinct_spacing,
+                                    double distinct_offset) {
+  const auto centred = [&](const SpacedStem& s) { return distinct_spacing > 0 && s.lidar_offset <= distinct_offset; };
+  std::vector<size_t> order(stems.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) {
+    if (centred(stems[a]) != centred(stems[b])) return centred(stems[a]);
+    return stems[a].frames > stems[b].frames;
+  });
+  std::vector<size_t> kept;
+  for (const size_t i : order) {
+    bool near = false;
+    for (const size_t k : kept) {
+      const double dx = std::abs(stems[k].x_m - stems[i].x_m);
+      if (dx < min_spacing && !(centred(stems[i]) && centred(stems[k]) && dx >= distinct_spacing)) near = true;
+    }
+    if (!near) kept.push_back(i);
+  }
+  return kept;
+}
 
 LidarCentre TrackLidarCentre(const std::vector<LidarSupportFrame>& frames, double lean, double fx) {
   // At the row line's depth first; then again at the stem's own depth, which moves where the
@@ -703,6 +726,7 @@ struct Stem {
   double x_m = 0;
   int frames = 0;
   double flow_mm = 0, lidar_mm = 0;
+  double lidar_offset = std::numeric_limits<double>::infinity();  // centring offset, for track.min_spacing_m
 };
 
 void DrawHistogram(const fs::path& file, const std::vector<Stem>& stems, double bin_mm, const std::string& title) {
@@ -880,6 +904,7 @@ void RunStemWidth(const StemWidthRequest& request) {
       } else {
         s.x_m = TrimmedMean(t.x_m, o.trim_fraction);
       }
+      s.lidar_offset = centre.offset;
       s.track = t.id;
       fate(t, "stem");
       stems.push_back(s);
@@ -1113,14 +1138,12 @@ void RunStemWidth(const StemWidthRequest& request) {
       // seen twice (two pieces side by side) or a stem and a stem-like leaf hanging next to it.
       // Keep the one seen in more frames (the whole stem), drop the other.
       std::vector<Stem> mine(stems.begin() + static_cast<long>(first_stem), stems.end());
-      std::stable_sort(mine.begin(), mine.end(), [](const Stem& a, const Stem& b) { return a.frames > b.frames; });
+      std::vector<SpacedStem> spaced;
+      for (const Stem& c : mine) spaced.push_back({c.x_m, c.frames, c.lidar_offset});
+      const std::vector<size_t> keep = KeepSpacedStems(spaced, o.min_spacing_m, o.distinct_spacing_m, o.distinct_lidar_offset);
+      counts["suppressed_tracks"] += static_cast<int>(mine.size() - keep.size());
       stems.resize(first_stem);
-      for (const Stem& c : mine) {
-        bool near = false;
-        for (size_t k = first_stem; k < stems.size() && !near; ++k) near = std::abs(stems[k].x_m - c.x_m) < o.min_spacing_m;
-        if (near) ++counts["suppressed_tracks"];
-        else stems.push_back(c);
-      }
+      for (const size_t i : keep) stems.push_back(mine[i]);
     }
     if (n == 0) throw InputError(cap.video, "no frame could be read (empty or damaged video)");
     if (declared > 0 && n < static_cast<int>(declared) - 1)

@@ -2,6 +2,7 @@
 // pixel widths, encoder interpolation and coverage, the CSV readers and the config subsection.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <opencv2/imgproc.hpp>
 
@@ -330,6 +331,29 @@ TEST(StemWidthForeground, LeanOfTheStemIsItsSlopeInTheImage) {
     ASSERT_EQ(found.size(), 1u) << lean;
     EXPECT_NEAR(found[0].lean, lean, kLeanTolerance);
   }
+}
+
+TEST(StemWidthTracks, NeighbourStemsBothKeptPieceAndLeafBesideDropped) {
+  StemWidthOptions o;
+  ASSERT_GT(o.distinct_spacing_m, 0);
+  const double centred = 0.5 * o.distinct_lidar_offset, off = 2 * o.distinct_lidar_offset;
+  const double between = 0.5 * (o.distinct_spacing_m + o.min_spacing_m);  // read nearer than min_spacing
+  auto keep = [&](const std::vector<SpacedStem>& s) {
+    std::vector<size_t> k = KeepSpacedStems(s, o.min_spacing_m, o.distinct_spacing_m, o.distinct_lidar_offset);
+    std::sort(k.begin(), k.end());
+    return k;
+  };
+  // Two stems of the row, each centred on its own returns: both, though nearer than min_spacing.
+  EXPECT_EQ(keep({{1.0, 18, centred}, {1.0 + between, 12, centred}}), (std::vector<size_t>{0, 1}));
+  // A second piece of one stem (too near) or a leaf beside it (not centred): the fewer frames go.
+  EXPECT_EQ(keep({{1.0, 18, centred}, {1.0 + 0.5 * o.distinct_spacing_m, 12, centred}}), (std::vector<size_t>{0}));
+  EXPECT_EQ(keep({{1.0, 18, centred}, {1.0 + between, 12, off}}), (std::vector<size_t>{0}));
+  // A leaf between two stems, seen in more frames than either: the stems rank first and stay.
+  EXPECT_EQ(keep({{1.0, 15, centred}, {1.0 + between, 17, off}, {1.0 + 2 * between, 17, centred}}),
+            (std::vector<size_t>{0, 2}));
+  // Off (distinct_spacing 0): the old rule, by frames only.
+  EXPECT_EQ(KeepSpacedStems({{1.0, 15, centred}, {1.0 + between, 17, off}}, o.min_spacing_m, 0, o.distinct_lidar_offset),
+            (std::vector<size_t>{1}));
 }
 
 }  // namespace

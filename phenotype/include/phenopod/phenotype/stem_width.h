@@ -100,6 +100,18 @@ struct StemWidthOptions {
   // side view): of two stems nearer than this along the row, the one seen in fewer frames is a
   // second piece of the other or a stem-like leaf beside it. Below 3 cm by the position error.
   double min_spacing_m = 0.025;
+  // Two stems of the row 3-3.5 cm apart read 2-2.5 cm apart often enough that the rule above
+  // dropped 7 of the 25 visible stems the 12 tuning plots missed (each seen whole, 8-18 frames).
+  // Of two stems nearer than min_spacing_m, both are kept when they are at least this far apart
+  // and each is centred on its own LIDAR returns (its centring offset, track.max_lidar_offset's
+  // measure, at most track.distinct_lidar_offset): two pieces of one stem or a stem-like leaf
+  // beside one is not. 0 = off (the rule above alone).
+  double distinct_spacing_m = 0.02;
+  // Also the rank of the rule above: a track centred within this on its own returns beats one
+  // that is not, before frames count (P204: a leaf beside two stems, seen in more frames than
+  // either, dropped both). Real stems' median offset 0.10; pieces and leaves beside stems
+  // 0.23-0.63 on the tuning plots.
+  double distinct_lidar_offset = 0.2;
   double track_max_width_change = 0;  // fraction of the track's median pixel width; 0 = off (measured: no gain)
   // Frames a track needs to be a stem. 2: five of the eight visible stems the tuning plots still
   // missed with 3 were seen whole in only 1-2 frames (leaves across them the rest of the way);

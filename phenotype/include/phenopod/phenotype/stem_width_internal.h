@@ -74,6 +74,19 @@ struct LidarCentre {
 };
 LidarCentre TrackLidarCentre(const std::vector<LidarSupportFrame>& frames, double lean, double fx);
 
+// Of stems nearer than min_spacing along the row, which are kept (indices, in rank order). Rank:
+// centred on its own LIDAR returns (offset <= distinct_offset, when distinct_spacing > 0) first,
+// then more frames; a stem is dropped when a kept one lies nearer than min_spacing, unless both
+// are centred and at least distinct_spacing apart (two stems of the row, not a stem and a second
+// piece of it or a leaf beside it).
+struct SpacedStem {
+  double x_m = 0;
+  int frames = 0;
+  double lidar_offset = std::numeric_limits<double>::infinity();
+};
+std::vector<size_t> KeepSpacedStems(const std::vector<SpacedStem>& stems, double min_spacing, double distinct_spacing,
+                                    double distinct_offset);
+
 class LidarDistances {
  public:
   LidarDistances(const std::filesystem::path& file, const StemWidthOptions& o);
