@@ -40,10 +40,10 @@ phenotype:
     # a neighbour's edge off to one side (max_lidar_offset, a fraction of the half width), or when
     # the track leans like a leaf. camera_above_m is the rig's camera-to-LIDAR-plane height.
     # stem_depth: each stem's LIDAR width at its own depth (its returns), not the row line's.
-    # Two stems nearer than min_spacing_m are both kept when >= distinct_spacing_m apart and each
-    # centred on its own LIDAR returns (offset <= distinct_lidar_offset): neighbours 3 cm apart.
+    # distinct_spacing_m > 0 would keep two stems nearer than min_spacing_m when that far apart and
+    # each centred on its own LIDAR returns; off: out of sample it let short pieces in (round 6).
     track: {max_lidar_gap_m: 0.012, max_lean: 0.13, max_lidar_offset: 0.7, min_spacing_m: 0.025,
-            distinct_spacing_m: 0.02, distinct_lidar_offset: 0.2}
+            distinct_spacing_m: 0, distinct_lidar_offset: 0.2}
     lidar: {camera_above_m: 0.2, camera_ahead_m: 0, stem_depth: true}
 simulate:
   # Field sorghum at mid-season; `simulate --preset field` starts from this section.

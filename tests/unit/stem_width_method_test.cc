@@ -335,7 +335,8 @@ TEST(StemWidthForeground, LeanOfTheStemIsItsSlopeInTheImage) {
 
 TEST(StemWidthTracks, NeighbourStemsBothKeptPieceAndLeafBesideDropped) {
   StemWidthOptions o;
-  ASSERT_GT(o.distinct_spacing_m, 0);
+  EXPECT_EQ(o.distinct_spacing_m, 0);  // off by default (round 6: not kept out of sample)
+  o.distinct_spacing_m = 0.02;
   const double centred = 0.5 * o.distinct_lidar_offset, off = 2 * o.distinct_lidar_offset;
   const double between = 0.5 * (o.distinct_spacing_m + o.min_spacing_m);  // read nearer than min_spacing
   auto keep = [&](const std::vector<SpacedStem>& s) {
@@ -351,7 +352,7 @@ TEST(StemWidthTracks, NeighbourStemsBothKeptPieceAndLeafBesideDropped) {
   // A leaf between two stems, seen in more frames than either: the stems rank first and stay.
   EXPECT_EQ(keep({{1.0, 15, centred}, {1.0 + between, 17, off}, {1.0 + 2 * between, 17, centred}}),
             (std::vector<size_t>{0, 2}));
-  // Off (distinct_spacing 0): the old rule, by frames only.
+  // Off (distinct_spacing 0, the default): the old rule, by frames only.
   EXPECT_EQ(KeepSpacedStems({{1.0, 15, centred}, {1.0 + between, 17, off}}, o.min_spacing_m, 0, o.distinct_lidar_offset),
             (std::vector<size_t>{1}));
 }

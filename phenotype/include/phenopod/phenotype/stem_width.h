@@ -105,8 +105,12 @@ struct StemWidthOptions {
   // Of two stems nearer than min_spacing_m, both are kept when they are at least this far apart
   // and each is centred on its own LIDAR returns (its centring offset, track.max_lidar_offset's
   // measure, at most track.distinct_lidar_offset): two pieces of one stem or a stem-like leaf
-  // beside one is not. 0 = off (the rule above alone).
-  double distinct_spacing_m = 0.02;
+  // beside one is not. 0 = off (the rule above alone): the default. With 0.02 / 0.2 the tuning
+  // plots found 523 -> 528 of 548 visible stems, false 1 -> 0, no double, but held-out and fresh
+  // plots read worse (a 2-3 frame piece centred on its returns beat or joined a whole stem:
+  // fresh P605 a double, held-out P101 97.75 -> 97.11 %), so it stays off (docs/stem-width.md,
+  // round 6).
+  double distinct_spacing_m = 0;
   // Also the rank of the rule above: a track centred within this on its own returns beats one
   // that is not, before frames count (P204: a leaf beside two stems, seen in more frames than
   // either, dropped both). Real stems' median offset 0.10; pieces and leaves beside stems
