@@ -16,6 +16,7 @@
 #include "phenopod/core/error.h"
 #include "phenopod/segment/crop.h"
 #include "crop_regions.h"
+#include "crop_simd.h"
 
 namespace phenopod::crop {
 
@@ -349,20 +350,6 @@ struct SearchInput {
   int max_window;
   float focal_r2;             // (f r)^2, the disk
 };
-
-// For an 8-bit mask, the indices of its set bits, packed first (the AVX2 search).
-struct LaneTable8 {
-  alignas(32) int32_t lanes[256][8];
-  LaneTable8() {
-    for (int m = 0; m < 256; ++m) {
-      int k = 0;
-      for (int b = 0; b < 8; ++b)
-        if (m & (1 << b)) lanes[m][k++] = b;
-      for (int b = k; b < 8; ++b) lanes[m][b] = 0;
-    }
-  }
-};
-const LaneTable8 kLanes8;
 
 // One group of a window row's candidates, G::kWidth at a time: the distance test and the kept
 // indices packed at `out` by a lane table; returns how many were kept. The SSE2 group (the x86-64

@@ -16,6 +16,7 @@
 
 #include "phenopod/segment/crop_stage.h"
 #include "crop_regions.h"
+#include "crop_simd.h"
 
 namespace phenopod::crop {
 namespace {
@@ -265,20 +266,6 @@ __attribute__((target("avx2"))) void TopViewAreasAvx2(const float* x, const floa
     out[e] = sc * sc * p.z() / denom;
   }
 }
-
-// For an 8-bit mask, the indices of its set bits, packed first (CompactVotersAvx2).
-struct LaneTable8 {
-  alignas(32) int32_t lanes[256][8];
-  LaneTable8() {
-    for (int m = 0; m < 256; ++m) {
-      int k = 0;
-      for (int b = 0; b < 8; ++b)
-        if (m & (1 << b)) lanes[m][k++] = b;
-      for (int b = k; b < 8; ++b) lanes[m][b] = 0;
-    }
-  }
-};
-const LaneTable8 kLanes8;
 
 // The vote's per-pixel set-up eight pixels at a time (AVX2): every pixel's own view, and the
 // voters (labelled, at least min_height high: height >= the double bound, via FloatAtLeast)

@@ -1,0 +1,24 @@
+#pragma once
+// Small tables shared by the ToF method's hand-vectorised loops (crop_features.cc's window
+// search, crop_tracks.cc's vote): kept in one place so the two AVX2 paths pack lanes alike.
+
+#include <cstdint>
+
+namespace phenopod::crop {
+
+// For an 8-bit mask, the indices of its set bits, packed first (the rest 0): with one aligned
+// 256-bit load it gives _mm256_permutevar8x32_{ps,epi32} the lanes that compact a masked group.
+struct LaneTable8 {
+  alignas(32) int32_t lanes[256][8];
+  LaneTable8() {
+    for (int m = 0; m < 256; ++m) {
+      int k = 0;
+      for (int b = 0; b < 8; ++b)
+        if (m & (1 << b)) lanes[m][k++] = b;
+      for (int b = k; b < 8; ++b) lanes[m][b] = 0;
+    }
+  }
+};
+inline const LaneTable8 kLanes8;
+
+}  // namespace phenopod::crop
