@@ -82,7 +82,8 @@ void StemWidthOptions::Declare(OptionSet& s) {
   s.Add("track.merge_m", &track_merge_m, "tracks this close along the row, never seen in the same frame, are one stem (0 = off)", AtLeast(0.0));
   s.Add("track.min_spacing_m", &min_spacing_m, "of two stems closer than this along the row, the one seen in fewer frames is dropped (0 = off)", AtLeast(0.0));
   s.Add("track.distinct_spacing_m", &distinct_spacing_m, "two stems nearer than track.min_spacing_m but this far apart, each centred on its own LIDAR returns, are both kept (0 = off)", AtLeast(0.0));
-  s.Add("track.distinct_lidar_offset", &distinct_lidar_offset, "centring offset (track.max_lidar_offset's measure) at most this counts as centred for track.distinct_spacing_m and ranks first", AtLeast(0.0));
+  s.Add("track.distinct_lidar_offset", &distinct_lidar_offset, "centring offset (track.max_lidar_offset's measure) at most this counts as centred for track.distinct_spacing_m", AtLeast(0.0));
+  s.Add("track.distinct_min_frame_ratio", &distinct_min_frame_ratio, "track.distinct_spacing_m keeps both stems only when the one seen in fewer frames has at least this fraction of the other's frames", InRange(0.0, 1.0));
   s.Add("track.max_width_change", &track_max_width_change, "a detection whose width differs from a track's median by more than this fraction is not that track's (0 = off)", AtLeast(0.0));
   s.Add("track.max_lidar_gap_m", &track_max_lidar_gap_m, "a track farther than this (median over its frames) from the LIDAR's row returns is not a stem (0 = off)", AtLeast(0.0));
   s.Add("track.max_lean", &track_max_lean, "a track whose median lean in the image (du/dv) is larger is a leaf, not a stem (0 = off)", AtLeast(0.0));
@@ -300,20 +301,24 @@ LidarCentre CentreAtDepth(const std::vector<LidarSupportFrame>& frames, double l
 }  // namespace
 
 std::vector<size_t> KeepSpacedStems(const std::vector<SpacedStem>& stems, double min_spacing, double distinct_spacing,
-                                    double distinct_offset) {
+                                    double distinct_offset, double distinct_min_frame_ratio) {
   const auto centred = [&](const SpacedStem& s) { return distinct_spacing > 0 && s.lidar_offset <= distinct_offset; };
+  // Comparable frame counts: a 2-3 frame piece beside an 16-18 frame stem, centred on its own
+  // returns as often as not (round 6, fresh P605), is not a second stem.
+  const auto comparable = [&](const SpacedStem& a, const SpacedStem& b) {
+    return std::min(a.frames, b.frames) >= distinct_min_frame_ratio * std::max(a.frames, b.frames);
+  };
   std::vector<size_t> order(stems.size());
   for (size_t i = 0; i < order.size(); ++i) order[i] = i;
-  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) {
-    if (centred(stems[a]) != centred(stems[b])) return centred(stems[a]);
-    return stems[a].frames > stems[b].frames;
-  });
+  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return stems[a].frames > stems[b].frames; });
   std::vector<size_t> kept;
   for (const size_t i : order) {
     bool near = false;
     for (const size_t k : kept) {
       const double dx = std::abs(stems[k].x_m - stems[i].x_m);
-      if (dx < min_spacing && !(centred(stems[i]) && centred(stems[k]) && dx >= distinct_spacing)) near = true;
+      const bool distinct =
+          centred(stems[i]) && centred(stems[k]) && dx >= distinct_spacing && comparable(stems[i], stems[k]);
+      if (dx < min_spacing && !distinct) near = true;
     }
     if (!near) kept.push_back(i);
   }
@@ -1140,7 +1145,8 @@ void RunStemWidth(const StemWidthRequest& request) {
       std::vector<Stem> mine(stems.begin() + static_cast<long>(first_stem), stems.end());
       std::vector<SpacedStem> spaced;
       for (const Stem& c : mine) spaced.push_back({c.x_m, c.frames, c.lidar_offset});
-      const std::vector<size_t> keep = KeepSpacedStems(spaced, o.min_spacing_m, o.distinct_spacing_m, o.distinct_lidar_offset);
+      const std::vector<size_t> keep = KeepSpacedStems(spaced, o.min_spacing_m, o.distinct_spacing_m, o.distinct_lidar_offset,
+                                                       o.distinct_min_frame_ratio);
       counts["suppressed_tracks"] += static_cast<int>(mine.size() - keep.size());
       stems.resize(first_stem);
       for (const size_t i : keep) stems.push_back(mine[i]);

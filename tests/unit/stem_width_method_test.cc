@@ -340,7 +340,8 @@ TEST(StemWidthTracks, NeighbourStemsBothKeptPieceAndLeafBesideDropped) {
   const double centred = 0.5 * o.distinct_lidar_offset, off = 2 * o.distinct_lidar_offset;
   const double between = 0.5 * (o.distinct_spacing_m + o.min_spacing_m);  // read nearer than min_spacing
   auto keep = [&](const std::vector<SpacedStem>& s) {
-    std::vector<size_t> k = KeepSpacedStems(s, o.min_spacing_m, o.distinct_spacing_m, o.distinct_lidar_offset);
+    std::vector<size_t> k = KeepSpacedStems(s, o.min_spacing_m, o.distinct_spacing_m, o.distinct_lidar_offset,
+                                             o.distinct_min_frame_ratio);
     std::sort(k.begin(), k.end());
     return k;
   };
@@ -349,12 +350,36 @@ TEST(StemWidthTracks, NeighbourStemsBothKeptPieceAndLeafBesideDropped) {
   // A second piece of one stem (too near) or a leaf beside it (not centred): the fewer frames go.
   EXPECT_EQ(keep({{1.0, 18, centred}, {1.0 + 0.5 * o.distinct_spacing_m, 12, centred}}), (std::vector<size_t>{0}));
   EXPECT_EQ(keep({{1.0, 18, centred}, {1.0 + between, 12, off}}), (std::vector<size_t>{0}));
-  // A leaf between two stems, seen in more frames than either: the stems rank first and stay.
-  EXPECT_EQ(keep({{1.0, 15, centred}, {1.0 + between, 17, off}, {1.0 + 2 * between, 17, centred}}),
-            (std::vector<size_t>{0, 2}));
+  // Rank by frames alone (round 7): a centred short piece does not beat a whole stem that is not.
+  EXPECT_EQ(keep({{1.0, 16, off}, {1.0 + between, 3, centred}}), (std::vector<size_t>{0}));
   // Off (distinct_spacing 0, the default): the old rule, by frames only.
-  EXPECT_EQ(KeepSpacedStems({{1.0, 15, centred}, {1.0 + between, 17, off}}, o.min_spacing_m, 0, o.distinct_lidar_offset),
+  EXPECT_EQ(KeepSpacedStems({{1.0, 15, centred}, {1.0 + between, 17, off}}, o.min_spacing_m, 0, o.distinct_lidar_offset,
+                            o.distinct_min_frame_ratio),
             (std::vector<size_t>{1}));
+}
+
+TEST(StemWidthTracks, NeighbourStemsNeedComparableFrameCounts) {
+  StemWidthOptions o;
+  o.distinct_spacing_m = 0.02;
+  ASSERT_GT(o.distinct_min_frame_ratio, 0);
+  const double centred = 0.5 * o.distinct_lidar_offset;
+  const double between = 0.5 * (o.distinct_spacing_m + o.min_spacing_m);
+  const int whole = 18;
+  const int piece = static_cast<int>(std::floor(0.5 * o.distinct_min_frame_ratio * whole));  // under the ratio
+  const int peer = static_cast<int>(std::ceil(o.distinct_min_frame_ratio * whole));          // at the ratio
+  auto keep = [&](const std::vector<SpacedStem>& s, double ratio) {
+    std::vector<size_t> k = KeepSpacedStems(s, o.min_spacing_m, o.distinct_spacing_m, o.distinct_lidar_offset, ratio);
+    std::sort(k.begin(), k.end());
+    return k;
+  };
+  // Both centred, far enough apart: a short piece beside a whole stem goes (round 6's fresh P605).
+  EXPECT_EQ(keep({{1.0, whole, centred}, {1.0 + between, piece, centred}}, o.distinct_min_frame_ratio),
+            (std::vector<size_t>{0}));
+  // Comparable frame counts: both stay.
+  EXPECT_EQ(keep({{1.0, whole, centred}, {1.0 + between, peer, centred}}, o.distinct_min_frame_ratio),
+            (std::vector<size_t>{0, 1}));
+  // Ratio 0: round 6's condition (centring and spacing only) keeps the piece too.
+  EXPECT_EQ(keep({{1.0, whole, centred}, {1.0 + between, piece, centred}}, 0), (std::vector<size_t>{0, 1}));
 }
 
 }  // namespace

@@ -111,11 +111,13 @@ struct StemWidthOptions {
   // fresh P605 a double, held-out P101 97.75 -> 97.11 %), so it stays off (docs/stem-width.md,
   // round 6).
   double distinct_spacing_m = 0;
-  // Also the rank of the rule above: a track centred within this on its own returns beats one
-  // that is not, before frames count (P204: a leaf beside two stems, seen in more frames than
-  // either, dropped both). Real stems' median offset 0.10; pieces and leaves beside stems
-  // 0.23-0.63 on the tuning plots.
+  // Real stems' median offset 0.10; pieces and leaves beside stems 0.23-0.63 on the tuning plots.
+  // (Round 6 also ranked centred tracks before frames; out of sample that lost a 16-frame stem
+  // to a 3-frame piece, so round 7 ranks by frames alone.)
   double distinct_lidar_offset = 0.2;
+  // And only when the two were seen in comparable numbers of frames: the fewer at least this
+  // fraction of the more. Round 6's out-of-sample pieces had 2-3 frames beside 16-18.
+  double distinct_min_frame_ratio = 0.5;
   double track_max_width_change = 0;  // fraction of the track's median pixel width; 0 = off (measured: no gain)
   // Frames a track needs to be a stem. 2: five of the eight visible stems the tuning plots still
   // missed with 3 were seen whole in only 1-2 frames (leaves across them the rest of the way);

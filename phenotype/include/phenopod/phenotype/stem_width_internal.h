@@ -74,18 +74,19 @@ struct LidarCentre {
 };
 LidarCentre TrackLidarCentre(const std::vector<LidarSupportFrame>& frames, double lean, double fx);
 
-// Of stems nearer than min_spacing along the row, which are kept (indices, in rank order). Rank:
-// centred on its own LIDAR returns (offset <= distinct_offset, when distinct_spacing > 0) first,
-// then more frames; a stem is dropped when a kept one lies nearer than min_spacing, unless both
-// are centred and at least distinct_spacing apart (two stems of the row, not a stem and a second
-// piece of it or a leaf beside it).
+// Of stems nearer than min_spacing along the row, which are kept (indices, in rank order: more
+// frames first). A stem is dropped when a kept one lies nearer than min_spacing, unless both are
+// centred on their own LIDAR returns (offset <= distinct_offset), at least distinct_spacing apart
+// (when distinct_spacing > 0) and seen in comparable numbers of frames (the fewer at least
+// distinct_min_frame_ratio of the more): two stems of the row, not a stem and a second piece of
+// it or a leaf beside it.
 struct SpacedStem {
   double x_m = 0;
   int frames = 0;
   double lidar_offset = std::numeric_limits<double>::infinity();
 };
 std::vector<size_t> KeepSpacedStems(const std::vector<SpacedStem>& stems, double min_spacing, double distinct_spacing,
-                                    double distinct_offset);
+                                    double distinct_offset, double distinct_min_frame_ratio);
 
 class LidarDistances {
  public:
