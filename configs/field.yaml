@@ -43,7 +43,7 @@ phenotype:
     # distinct_spacing_m > 0 would keep two stems nearer than min_spacing_m when that far apart and
     # each centred on its own LIDAR returns; off: out of sample it let short pieces in (round 6).
     track: {max_lidar_gap_m: 0.012, max_lean: 0.13, max_lidar_offset: 0.7, min_spacing_m: 0.025,
-            distinct_spacing_m: 0, distinct_lidar_offset: 0.2,
+            distinct_spacing_m: 0.02, distinct_lidar_offset: 0.2,
             distinct_min_frame_ratio: 0.5}
     lidar: {camera_above_m: 0.2, camera_ahead_m: 0, stem_depth: true}
 simulate:

@@ -335,7 +335,7 @@ TEST(StemWidthForeground, LeanOfTheStemIsItsSlopeInTheImage) {
 
 TEST(StemWidthTracks, NeighbourStemsBothKeptPieceAndLeafBesideDropped) {
   StemWidthOptions o;
-  EXPECT_EQ(o.distinct_spacing_m, 0);  // off by default (round 6: not kept out of sample)
+  EXPECT_GT(o.distinct_spacing_m, 0);  // on by default with the frame-ratio condition (round 7)
   o.distinct_spacing_m = 0.02;
   const double centred = 0.5 * o.distinct_lidar_offset, off = 2 * o.distinct_lidar_offset;
   const double between = 0.5 * (o.distinct_spacing_m + o.min_spacing_m);  // read nearer than min_spacing

@@ -110,7 +110,7 @@ struct StemWidthOptions {
   // plots read worse (a 2-3 frame piece centred on its returns beat or joined a whole stem:
   // fresh P605 a double, held-out P101 97.75 -> 97.11 %), so it stays off (docs/stem-width.md,
   // round 6).
-  double distinct_spacing_m = 0;
+  double distinct_spacing_m = 0.02;
   // Real stems' median offset 0.10; pieces and leaves beside stems 0.23-0.63 on the tuning plots.
   // (Round 6 also ranked centred tracks before frames; out of sample that lost a 16-frame stem
   // to a 3-frame piece, so round 7 ranks by frames alone.)
