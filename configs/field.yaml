@@ -40,8 +40,8 @@ phenotype:
     # a neighbour's edge off to one side (max_lidar_offset, a fraction of the half width), or when
     # the track leans like a leaf. camera_above_m is the rig's camera-to-LIDAR-plane height.
     # stem_depth: each stem's LIDAR width at its own depth (its returns), not the row line's.
-    # distinct_spacing_m > 0 would keep two stems nearer than min_spacing_m when that far apart and
-    # each centred on its own LIDAR returns; off: out of sample it let short pieces in (round 6).
+    # distinct_spacing_m keeps two stems nearer than min_spacing_m when that far apart, each centred
+    # on its own LIDAR returns and seen in comparable frames (distinct_min_frame_ratio; round 7).
     track: {max_lidar_gap_m: 0.012, max_lean: 0.13, max_lidar_offset: 0.7, min_spacing_m: 0.025,
             distinct_spacing_m: 0.02, distinct_lidar_offset: 0.2,
             distinct_min_frame_ratio: 0.5}

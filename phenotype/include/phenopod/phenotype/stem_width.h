@@ -105,11 +105,10 @@ struct StemWidthOptions {
   // Of two stems nearer than min_spacing_m, both are kept when they are at least this far apart
   // and each is centred on its own LIDAR returns (its centring offset, track.max_lidar_offset's
   // measure, at most track.distinct_lidar_offset): two pieces of one stem or a stem-like leaf
-  // beside one is not. 0 = off (the rule above alone): the default. With 0.02 / 0.2 the tuning
-  // plots found 523 -> 528 of 548 visible stems, false 1 -> 0, no double, but held-out and fresh
-  // plots read worse (a 2-3 frame piece centred on its returns beat or joined a whole stem:
-  // fresh P605 a double, held-out P101 97.75 -> 97.11 %), so it stays off (docs/stem-width.md,
-  // round 6).
+  // beside one is not; and only with comparable frame counts (track.distinct_min_frame_ratio).
+  // 0 = off (the rule above alone). Round 6 (without the ratio, centred tracks ranked first) let
+  // 2-3 frame pieces in out of sample and stayed off; round 7 with the ratio, ranked by frames:
+  // tuning found 523 -> 526 of 548, no double, held-out unchanged (docs/stem-width.md, round 7).
   double distinct_spacing_m = 0.02;
   // Real stems' median offset 0.10; pieces and leaves beside stems 0.23-0.63 on the tuning plots.
   // (Round 6 also ranked centred tracks before frames; out of sample that lost a 16-frame stem
