@@ -252,31 +252,39 @@ double NearestGap(const std::vector<double>& sorted_x, double x) {
   return best;
 }
 
+namespace {
+
+// Where along the row the LIDAR's plane crosses the stem of frame f, the stem put at `depth`:
+// its place at that depth (x_m moves by ray x the change of depth), then down the stem by dz_px
+// rows, where its image column moves by lean dz_px, i.e. back along the row by that many pixels
+// at its depth (x = (cx - u) D / f).
+double CarriedDown(const LidarSupportFrame& f, double lean, double fx, double depth) {
+  return f.x_m + f.ray * (depth - f.depth_m) - lean * f.dz_px * depth / fx;
+}
+
+}  // namespace
+
 double TrackLidarGap(const std::vector<LidarSupportFrame>& frames, double lean, double fx) {
   std::vector<double> gaps;
   for (const LidarSupportFrame& f : frames) {
     if (f.band_x == nullptr) continue;
-    // Down the stem by dz_px rows its image column moves by lean dz_px, i.e. back along the
-    // row by that many pixels at the stem's depth (x = (cx - u) D / f).
-    gaps.push_back(NearestGap(*f.band_x, f.x_m - lean * f.dz_px * f.depth_m / fx));
+    gaps.push_back(NearestGap(*f.band_x, CarriedDown(f, lean, fx, f.depth_m)));
   }
   if (gaps.empty()) return std::numeric_limits<double>::infinity();
   return Median(std::move(gaps));
 }
 
-// pi/4: the mean of sqrt(1 - p^2) over the impact parameter p in [-1, 1] (lidar.surface_fraction).
-constexpr double kPi4 = M_PI / 4;
-
 namespace {
 
 // One pass of TrackLidarCentre with the stem at depth_m + dy (its position and carry-down too).
-LidarCentre CentreAtDepth(const std::vector<LidarSupportFrame>& frames, double lean, double fx, double dy) {
+LidarCentre CentreAtDepth(const std::vector<LidarSupportFrame>& frames, double lean, double fx, double surface_fraction,
+                          double dy) {
   std::vector<double> offsets, dys;
   for (const LidarSupportFrame& f : frames) {
     if (f.band_x == nullptr || !(f.half_m > 0)) continue;
     const double depth = f.depth_m + dy;
-    const double axis = f.x_m + f.ray * (depth - f.depth_m) - lean * f.dz_px * depth / fx;  // as TrackLidarGap
-    const double x = axis - kPi4 * f.half_m * axis / std::hypot(axis, f.lateral_m + dy + f.half_m);
+    const double axis = CarriedDown(f, lean, fx, depth);
+    const double x = axis - surface_fraction * f.half_m * axis / std::hypot(axis, f.lateral_m + dy + f.half_m);
     const auto lo = std::lower_bound(f.band_x->begin(), f.band_x->end(), x - f.half_m);
     const auto hi = std::upper_bound(lo, f.band_x->end(), x + f.half_m);
     if (lo == hi) {
@@ -325,13 +333,14 @@ std::vector<size_t> KeepSpacedStems(const std::vector<SpacedStem>& stems, double
   return kept;
 }
 
-LidarCentre TrackLidarCentre(const std::vector<LidarSupportFrame>& frames, double lean, double fx) {
+LidarCentre TrackLidarCentre(const std::vector<LidarSupportFrame>& frames, double lean, double fx,
+                             double surface_fraction) {
   // At the row line's depth first; then again at the stem's own depth, which moves where the
   // camera puts it along the row by ray x dy (a stem 1 cm behind the line, 12 cm ahead of the
   // camera's axis: 4 mm, a thin stem's half width).
-  const LidarCentre row = CentreAtDepth(frames, lean, fx, 0);
+  const LidarCentre row = CentreAtDepth(frames, lean, fx, surface_fraction, 0);
   if (!std::isfinite(row.dy_m)) return row;
-  const LidarCentre own = CentreAtDepth(frames, lean, fx, row.dy_m);
+  const LidarCentre own = CentreAtDepth(frames, lean, fx, surface_fraction, row.dy_m);
   return std::isfinite(own.dy_m) ? own : row;
 }
 
@@ -837,7 +846,7 @@ void RunStemWidth(const StemWidthRequest& request) {
       if (!o.debug_tracks) return;
       const double gap = o.track_max_lidar_gap_m > 0 ? TrackLidarGap(t.support, Median(t.leans), fx) : std::nan("");
       const double straight = o.track_max_lidar_gap_m > 0 ? TrackLidarGap(t.support, 0, fx) : std::nan("");
-      const LidarCentre centre = o.UsesLidarBand() ? TrackLidarCentre(t.support, o.lidar_gap_lean ? Median(t.leans) : 0.0, fx)
+      const LidarCentre centre = o.UsesLidarBand() ? TrackLidarCentre(t.support, o.lidar_gap_lean ? Median(t.leans) : 0.0, fx, o.lidar_surface_fraction)
                                                    : LidarCentre{};
       for (const int m : t.members)
         tracks_csv += std::to_string(m) + "," + std::to_string(t.id) + "," + what + "," + Num(1000 * gap, 2) + "," +
@@ -886,7 +895,7 @@ void RunStemWidth(const StemWidthRequest& request) {
         return;
       }
       const LidarCentre centre = o.track_max_lidar_offset > 0 || o.lidar_stem_depth
-                                     ? TrackLidarCentre(t.support, o.lidar_gap_lean ? lean : 0.0, fx)
+                                     ? TrackLidarCentre(t.support, o.lidar_gap_lean ? lean : 0.0, fx, o.lidar_surface_fraction)
                                      : LidarCentre{};
       if (o.track_max_lidar_offset > 0 && !(centre.offset <= o.track_max_lidar_offset)) {
         ++counts["rejected_lidar_offset"];

@@ -300,19 +300,19 @@ TEST(StemWidthLidarSupport, CentringDropsALeafBesideAStemAndGivesTheStemsOwnDept
   ASSERT_GT(o.track_max_lidar_offset, 0);
   ASSERT_TRUE(o.lidar_stem_depth);
   // Stems on the row line and 1 cm behind it: centred, at their own depths.
-  const LidarCentre on = TrackLidarCentre(track(0.06, 0.011), 0, fx);
+  const LidarCentre on = TrackLidarCentre(track(0.06, 0.011), 0, fx, o.lidar_surface_fraction);
   EXPECT_LT(on.offset, kCentredOffset);
   EXPECT_NEAR(on.dy_m, 0.0, kOwnDepthToleranceM);
-  const LidarCentre behind = TrackLidarCentre(track(0.12, 0.011), 0, fx);
+  const LidarCentre behind = TrackLidarCentre(track(0.12, 0.011), 0, fx, o.lidar_surface_fraction);
   EXPECT_LT(behind.offset, kCentredOffset);
   EXPECT_NEAR(behind.dy_m, 0.01, kOwnDepthToleranceM);
   // A 2 cm leaf hanging 2 cm beside the stem at 0.06 m: within the support gap of that stem's
   // edge returns, but those lie at one side of it.
   EXPECT_LT(TrackLidarGap(track(0.08, 0.01), 0, fx), o.track_max_lidar_gap_m);
-  EXPECT_GT(TrackLidarCentre(track(0.08, 0.01), 0, fx).offset, o.track_max_lidar_offset);
+  EXPECT_GT(TrackLidarCentre(track(0.08, 0.01), 0, fx, o.lidar_surface_fraction).offset, o.track_max_lidar_offset);
   // Nothing near it, or no scan: no support.
-  EXPECT_TRUE(std::isinf(TrackLidarCentre(track(0.03, 0.008), 0, fx).offset));
-  const LidarCentre none = TrackLidarCentre({{0.06, 370, depth, nullptr, nullptr, 0.011, 0.38, 0.4}}, 0, fx);
+  EXPECT_TRUE(std::isinf(TrackLidarCentre(track(0.03, 0.008), 0, fx, o.lidar_surface_fraction).offset));
+  const LidarCentre none = TrackLidarCentre({{0.06, 370, depth, nullptr, nullptr, 0.011, 0.38, 0.4}}, 0, fx, o.lidar_surface_fraction);
   EXPECT_TRUE(std::isinf(none.offset));
   EXPECT_TRUE(std::isnan(none.dy_m));
 }
@@ -352,7 +352,7 @@ TEST(StemWidthTracks, NeighbourStemsBothKeptPieceAndLeafBesideDropped) {
   EXPECT_EQ(keep({{1.0, 18, centred}, {1.0 + between, 12, off}}), (std::vector<size_t>{0}));
   // Rank by frames alone (round 7): a centred short piece does not beat a whole stem that is not.
   EXPECT_EQ(keep({{1.0, 16, off}, {1.0 + between, 3, centred}}), (std::vector<size_t>{0}));
-  // Off (distinct_spacing 0, the default): the old rule, by frames only.
+  // Off (distinct_spacing 0): the old rule, by frames only.
   EXPECT_EQ(KeepSpacedStems({{1.0, 15, centred}, {1.0 + between, 17, off}}, o.min_spacing_m, 0, o.distinct_lidar_offset,
                             o.distinct_min_frame_ratio),
             (std::vector<size_t>{1}));

@@ -61,8 +61,8 @@ double TrackLidarGap(const std::vector<LidarSupportFrame>& frames, double lean, 
 
 // The returns a track's stem gives the LIDAR, frame by frame: those within its half width of
 // where their mean should lie (its position, carried down along `lean` as for TrackLidarGap,
-// moved towards the LIDAR by pi/4 of the half width times the sine of the angle it is seen at:
-// the beams hit the near side of a round stem). offset: the median over frames of |their mean x
+// moved towards the LIDAR by surface_fraction (lidar.surface_fraction, pi/4) of the half width
+// times the sine of the angle it is seen at: the beams hit the near side of a round stem). offset: the median over frames of |their mean x
 // - that place| / half width (+inf for a frame with none): ~0 for a stem, whose returns span it
 // evenly; >= ~0.5 for a leaf hanging beside a stem, which catches only the neighbour's edge;
 // +inf when the median frame has none. dy_m: the median over frames with
@@ -72,7 +72,8 @@ struct LidarCentre {
   double offset = std::numeric_limits<double>::infinity();
   double dy_m = std::numeric_limits<double>::quiet_NaN();
 };
-LidarCentre TrackLidarCentre(const std::vector<LidarSupportFrame>& frames, double lean, double fx);
+LidarCentre TrackLidarCentre(const std::vector<LidarSupportFrame>& frames, double lean, double fx,
+                             double surface_fraction);
 
 // Of stems nearer than min_spacing along the row, which are kept (indices, in rank order: more
 // frames first). A stem is dropped when a kept one lies nearer than min_spacing, unless both are
