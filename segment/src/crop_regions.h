@@ -3,30 +3,13 @@
 // connectivity): the further noise filter (step 3) and the crop steps' region filters share it.
 // A template so that the membership tests inline into the search on the per-frame hot path.
 
-#include <cmath>
 #include <cstddef>
-#include <limits>
 #include <cstdint>
 #include <vector>
 
 #include "phenopod/segment/crop.h"
 
 namespace phenopod::crop {
-
-// For a float x and a double bound d: x <= d exactly when x <= FloatAtMost(d), the largest
-// float not above d, and x >= d exactly when x >= FloatAtLeast(d); NaN fails both. Float
-// comparisons vectorize; mixed ones convert every element to double.
-inline float FloatAtMost(double d) {
-  float f = static_cast<float>(d);
-  if (static_cast<double>(f) > d) f = std::nextafter(f, -std::numeric_limits<float>::infinity());
-  return f;
-}
-inline float FloatAtLeast(double d) {
-  float f = static_cast<float>(d);
-  if (static_cast<double>(f) < d) f = std::nextafter(f, std::numeric_limits<float>::infinity());
-  return f;
-}
-
 
 // Calls remove(i) for every point i with in(i) whose region (the points with in() connected
 // through f's graph) has fewer than min_points points; remove(i) must make in(i) false. A search

@@ -12,6 +12,7 @@
 
 #include "phenopod/segment/crop.h"
 #include "crop_regions.h"
+#include "crop_simd.h"
 
 namespace phenopod::crop {
 namespace {

@@ -1,8 +1,11 @@
 #pragma once
-// Small tables shared by the ToF method's hand-vectorised loops (crop_features.cc's window
-// search, crop_tracks.cc's vote): kept in one place so the two AVX2 paths pack lanes alike.
+// Helpers shared by the ToF method's hand-vectorised loops (crop_features.cc's window search,
+// crop_segment.cc's rules, crop_tracks.cc's vote), kept in one place so that every path packs
+// lanes and compares bounds alike.
 
+#include <cmath>
 #include <cstdint>
+#include <limits>
 
 namespace phenopod::crop {
 
@@ -20,5 +23,19 @@ struct LaneTable8 {
   }
 };
 inline const LaneTable8 kLanes8;
+
+// For a float x and a double bound d: x <= d exactly when x <= FloatAtMost(d), the largest
+// float not above d, and x >= d exactly when x >= FloatAtLeast(d); NaN fails both. Float
+// comparisons vectorize; mixed ones convert every element to double.
+inline float FloatAtMost(double d) {
+  float f = static_cast<float>(d);
+  if (static_cast<double>(f) > d) f = std::nextafter(f, -std::numeric_limits<float>::infinity());
+  return f;
+}
+inline float FloatAtLeast(double d) {
+  float f = static_cast<float>(d);
+  if (static_cast<double>(f) < d) f = std::nextafter(f, std::numeric_limits<float>::infinity());
+  return f;
+}
 
 }  // namespace phenopod::crop
