@@ -126,12 +126,12 @@ LeafRegions GrowLeaves(const StemModel& stem, const std::vector<Node>& nodes, co
   while (!queue.empty()) {
     const Item item = queue.top();
     queue.pop();
-    const bool own = owner[item.li] < 0;
-    if (!own && (!pass || settled(item.li, item.region))) continue;
+    const bool unowned = owner[item.li] < 0;  // first region here: it takes the point
+    if (!unowned && (!pass || settled(item.li, item.region))) continue;
     const size_t i = leaf[item.li];
     const State* from = item.parent < 0 ? nullptr : &states[static_cast<size_t>(item.parent)];
-    const double foreign = own || !from ? 0.0 : from->foreign + (item.d - from->d);
-    if (own) {
+    const double foreign = unowned || !from ? 0.0 : from->foreign + (item.d - from->d);
+    if (unowned) {
       owner[item.li] = item.region;
       out.region[i] = item.region;
       out.geodesic[i] = item.d;
