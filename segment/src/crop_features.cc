@@ -306,23 +306,8 @@ void FinishFeatures(const Frame& fr, const CropOptions& o, const std::vector<Mom
   }
 }
 
-// For a 4-bit mask, the indices of its set bits, packed first; and their number.
-struct LaneTable {
-  alignas(16) int32_t lanes[16][4];
-  uint8_t count[16];
-  LaneTable() {
-    for (int m = 0; m < 16; ++m) {
-      int k = 0;
-      for (int b = 0; b < 4; ++b)
-        if (m & (1 << b)) lanes[m][k++] = b;
-      for (int b = k; b < 4; ++b) lanes[m][b] = 0;
-      count[m] = static_cast<uint8_t>(k);
-    }
-  }
-};
-const LaneTable kLaneTable;
-const auto& kLanes = kLaneTable.lanes;
-const auto& kLaneCount = kLaneTable.count;
+const auto& kLanes = kLanes4.lanes;
+const auto& kLaneCount = kLanes4.count;
 
 // delta of point i from its complete, sorted neighbour list (NaN when invalid or with too few
 // neighbours); the offsets are summed in list order, as FinishFeatures' per-pair accumulation.

@@ -9,20 +9,25 @@
 
 namespace phenopod::crop {
 
-// For an 8-bit mask, the indices of its set bits, packed first (the rest 0): with one aligned
-// 256-bit load it gives _mm256_permutevar8x32_{ps,epi32} the lanes that compact a masked group.
-struct LaneTable8 {
-  alignas(32) int32_t lanes[256][8];
-  LaneTable8() {
-    for (int m = 0; m < 256; ++m) {
+// For a kWidth-bit mask, the indices of its set bits, packed first (the rest 0), and their
+// number: with one aligned load it gives a shuffle (_mm_add_epi32 onto a base index for the SSE2
+// search, _mm256_permutevar8x32_{ps,epi32} for the AVX2 ones) the lanes that compact a masked group.
+template <int kWidth>
+struct LaneTable {
+  alignas(4 * kWidth) int32_t lanes[1 << kWidth][kWidth];
+  uint8_t count[1 << kWidth];
+  LaneTable() {
+    for (int m = 0; m < (1 << kWidth); ++m) {
       int k = 0;
-      for (int b = 0; b < 8; ++b)
+      for (int b = 0; b < kWidth; ++b)
         if (m & (1 << b)) lanes[m][k++] = b;
-      for (int b = k; b < 8; ++b) lanes[m][b] = 0;
+      for (int b = k; b < kWidth; ++b) lanes[m][b] = 0;
+      count[m] = static_cast<uint8_t>(k);
     }
   }
 };
-inline const LaneTable8 kLanes8;
+inline const LaneTable<4> kLanes4;
+inline const LaneTable<8> kLanes8;
 
 // For a float x and a double bound d: x <= d exactly when x <= FloatAtMost(d), the largest
 // float not above d, and x >= d exactly when x >= FloatAtLeast(d); NaN fails both. Float
