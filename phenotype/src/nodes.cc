@@ -19,6 +19,7 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <map>
 
 #include "phenopod/core/labels.h"
 #include "phenopod/core/logging.h"
@@ -231,6 +232,7 @@ std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const
   };
   std::vector<Blade> shell_blades;
   std::vector<bool> shell_seed(pts.position.size(), false);
+  std::vector<int> shell_node_of(pts.position.size(), -1);  // the shell node a junction point seeds
   for (const auto& cluster : clusters) {
     if (static_cast<int>(cluster.size()) < o.node_min_points) continue;
     Node node;
@@ -246,7 +248,10 @@ std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const
     for (const auto& group : SplitByAngle(cluster, o)) {
       node.leaves.push_back(BladeOf(group, e1, e2));
       shell_blades.push_back({group.front().z, group.back().z, MeanAngle(group), node.z});
-      for (const auto& j : group) shell_seed[j.point] = true;
+      for (const auto& j : group) {
+        shell_seed[j.point] = true;
+        shell_node_of[j.point] = static_cast<int>(nodes.size());
+      }
       for (const auto& j : group) {
         shell_blades.back().z0 = std::min(shell_blades.back().z0, j.z);
         shell_blades.back().z1 = std::max(shell_blades.back().z1, j.z);
@@ -301,6 +306,36 @@ std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const
           for (auto& b : bases) groups.push_back(std::move(b));
         }
       }
+    }
+    // Shell nodes on reconstructed clouds: the concave corner between blade and stem is hidden
+    // from most views, so the lowest shell junction points lie above the collar by the missing
+    // length of blade times the cosine of its insertion angle (tuning set: +4.5 mm mean on 44
+    // shell nodes). The base patch holding the node's junction points gives the height where the
+    // blade's base line meets the stem surface, the estimate the extrapolated nodes use (+0.0 mm
+    // mean on 54). Taken only below the percentile (the collar is the lowest part of the
+    // junction) and above the node below by at least the node gap. A steep blade (15-20 deg from
+    // vertical) with 3 cm of its base hidden sits 1-1.5 cm high, so the gap is no bound on the
+    // shift (the tuning set's three worst, 10-12 mm high, moved to within -4..-1 mm).
+    std::vector<std::pair<double, int>> shell_base(nodes.size(), {0.0, 0});  // height, seeds of the node
+    if (o.node_reach_edge_m > 0 && o.node_shell_base_height) {
+      for (const auto& group : groups) {
+        std::map<int, int> seeds;
+        for (const auto& j : group)
+          if (shell_node_of[j.point] >= 0) ++seeds[shell_node_of[j.point]];
+        if (seeds.empty()) continue;
+        const auto best = std::max_element(seeds.begin(), seeds.end(), [](const auto& a, const auto& b) { return a.second < b.second; });
+        auto& slot = shell_base[static_cast<size_t>(best->first)];
+        if (best->second <= slot.second) continue;
+        slot = {ExtrapolatedHeight(group, pts, stem, o.node_reach_m), best->second};
+      }
+    }
+    for (size_t n = 0; n < shell_base.size(); ++n) {
+      const double z = shell_base[n].first;
+      const double below = n > 0 ? nodes[n - 1].z + o.node_gap_m : stem.base_z;
+      if (shell_base[n].second == 0 || z >= nodes[n].z || z < below) continue;
+      spdlog::debug("shell node z {:.4f}: its base line meets the stem at {:.4f}", nodes[n].z, z);
+      nodes[n].z = z;
+      nodes[n].position = stem.CentreAt(z);
     }
     {
       for (const auto& group : groups) {

@@ -37,6 +37,7 @@ struct PhenotypeOptions {
   double node_reach_edge_m = 0.005;        // reach points closer than this are one blade base (0: cluster along the axis)
   int node_reach_min_points = 30;          // a blade base within the reach needs this many points
   double node_occluded_min_noise_m = 0.0003;  // reach_edge_m and unreached_min_points apply only at this leaf noise (reconstructions)
+  bool node_shell_base_height = true;      // on reconstructed clouds a shell node's height is its base patch's line at the stem surface
   int node_unreached_min_points = 200;     // an unreached leaf patch this large that leaves the stem within the reach gives a node (0: off)
   // leaves: region growing (Algorithm 1) over a k-nearest-neighbour graph
   int leaf_k_neighbours = 12;
@@ -85,6 +86,9 @@ struct PhenotypeOptions {
     s.Add("nodes.occluded_min_noise_m", &node_occluded_min_noise_m,
           "nodes.reach_edge_m and nodes.unreached_min_points apply only when the leaf noise reaches this (reconstructed clouds)",
           InRange(0.0, 0.01));
+    s.Add("nodes.shell_base_height", &node_shell_base_height,
+          "with nodes.reach_edge_m (reconstructed clouds), a shell node's height is where its base patch's line meets the "
+          "stem surface, when that lies below the junction's low percentile (the hidden collar corner) and above the node below");
     s.Add("nodes.unreached_min_points", &node_unreached_min_points,
           "a patch of leaf points no region reached, this large and leaving the stem within nodes.reach_m, gives an extrapolated node (0: off)",
           AtLeast(0));
