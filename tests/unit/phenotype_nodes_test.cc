@@ -48,5 +48,34 @@ TEST(PhenotypeNodes, SameSideBasesChainedAlongTheAxisGiveTwoNodes) {
   EXPECT_EQ(FindNodes(stem, p, axial).size(), 1u);
 }
 
+// A blade (30 deg from vertical) whose first 3 mm out from the stem surface are missing, as the
+// hidden collar corner of a turntable reconstruction: its junction still lies in the shell, but
+// the lowest shell points sit 5 mm above the collar. The base patch's line puts the node back at
+// the collar (nodes.shell_base_height).
+TEST(PhenotypeNodes, ShellNodeWithHiddenCornerTakesTheBaseLineHeight) {
+  const double r = 0.006, gap = 0.003, angle = 30;
+  PlantPoints p;
+  Sample(Stem(r, 0.3), kSpacing, 0.0, LabelValue(Label::kStem), 1, &p);
+  const Eigen::Vector3d a0(r + gap, 0, 0.10);
+  Sample(FlatLeaf(a0, angle, 0, 0.25, 0.03), kSpacing, 0.0, LabelValue(Label::kLeaf), 2, &p);
+  p.curvature.assign(p.position.size(), 0.0);
+  const double collar = a0.z() - gap / std::tan(angle * test::kPi / 180);
+
+  const PhenotypeOptions o;
+  ASSERT_TRUE(o.node_shell_base_height);
+  const StemModel stem = FitStem(p, o, "test");
+  ASSERT_FALSE(stem.empty());
+  const std::vector<Node> nodes = FindNodes(stem, p, o);
+  ASSERT_EQ(nodes.size(), 1u);
+  EXPECT_FALSE(nodes[0].extrapolated);
+  EXPECT_NEAR(nodes[0].z, collar, 0.0015);
+
+  PhenotypeOptions percentile = o;
+  percentile.node_shell_base_height = false;
+  const std::vector<Node> before = FindNodes(stem, p, percentile);
+  ASSERT_EQ(before.size(), 1u);
+  EXPECT_GT(before[0].z - collar, 0.004);
+}
+
 }  // namespace
 }  // namespace phenopod
