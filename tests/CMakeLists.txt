@@ -55,6 +55,7 @@ phenopod_add_test(reconstruct_tests
     unit/colmap_model_test.cc
     unit/metric_alignment_test.cc
     unit/patch_match_test.cc
+    unit/reconstruct_evaluate_test.cc
     unit/turntable_test.cc
   DEPENDS phenopod_reconstruct phenopod_simulate)
 

@@ -6,10 +6,13 @@
 #include <Eigen/Geometry>
 #include <cmath>
 #include <map>
+#include <string>
+
 
 #include "phenopod/core/error.h"
 #include "phenopod/core/geometry.h"
 #include "phenopod/core/labels.h"
+#include "phenopod/core/logging.h"
 #include "phenopod/core/stage.h"
 #include "phenopod/reconstruct/colmap_model.h"
 
@@ -33,6 +36,12 @@ bool IsPlant(double label) {
 }
 
 }  // namespace
+
+double PerfectCloudAccuracy(double tolerance_m, double gt_spacing_m) {
+  if (gt_spacing_m <= 0) return 1.0;
+  const double r = std::max(1.0, tolerance_m / gt_spacing_m);
+  return 1.0 - std::exp(-std::log(2.0) * r * r);
+}
 
 std::vector<AccuracyCompleteness> EvaluateCloud(const PlyCloud& cloud, const PlyCloud& gt,
                                                 const std::vector<double>& tolerances, double spacing) {
@@ -120,11 +129,19 @@ Json EvaluateReconstruction(const fs::path& work, const fs::path& gt_folder) {
     if (!nn.empty()) spacing = nn[nn.size() / 2];
   }
   Json figures = Json::array();
+  std::string capped;
   for (const auto& r : EvaluateCloud(cloud, gt, {0.001, 0.002, 0.005}, spacing)) {
+    const double perfect = PerfectCloudAccuracy(r.tolerance_m, spacing);
+    if (perfect < 0.95) capped += fmt::format("{}{:g} mm ({:.2f})", capped.empty() ? "" : ", ", r.tolerance_m * 1000, perfect);
     figures.push_back({{"tolerance_mm", r.tolerance_m * 1000}, {"accuracy", r.accuracy},
                        {"completeness", r.completeness}, {"plant_accuracy", r.plant_accuracy},
-                       {"plant_completeness", r.plant_completeness}});
+                       {"plant_completeness", r.plant_completeness}, {"perfect_accuracy", perfect}});
   }
+  if (!capped.empty())
+    spdlog::warn("{}: samples {:.2f} mm apart (median neighbour distance) are sparse for the tolerances {}: "
+                 "a cloud exactly on a flat surface would score only about the figure in brackets, so accuracy "
+                 "there is mostly the sampling's; simulate with --set gt.point_spacing_m=0.001 for a ground truth that "
+                 "measures it", (gt_folder / "points.ply").string(), spacing * 1000, capped);
   Json result = {{"format", "phenopod.reconstruct_evaluation"}, {"version", 1},
                  {"cloud_points", cloud.size()}, {"gt_points", gt.size()}, {"gt_spacing_m", spacing},
                  {"surface", figures}};
