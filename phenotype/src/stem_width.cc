@@ -37,6 +37,7 @@ void StemWidthOptions::Declare(OptionSet& s) {
   s.Add("canny.low", &canny_low, "Canny lower hysteresis threshold", GreaterThan(0.0));
   s.Add("canny.high", &canny_high, "Canny upper hysteresis threshold", GreaterThan(0.0));
   s.AddOrdered("canny.low", &canny_low, "canny.high", &canny_high);
+  s.Add("canny.green_red", &canny_green_red, "also cut the mask along Canny edges of weight x (G - R) + 128 at half resolution: leaves of a stem's grey but greener (0 = off, the paper)", AtLeast(0.0));
   s.Add("dilate.width", &dilate_width, "dilation rectangle width, px (paper: 25)", AtLeast(1));
   s.Add("dilate.height", &dilate_height, "dilation rectangle height, px (paper: 3)", AtLeast(1));
   s.Add("erode.size", &erode_size, "erosion square side, px (paper: 15)", AtLeast(1));
@@ -89,6 +90,8 @@ void StemWidthOptions::Declare(OptionSet& s) {
   s.Add("track.max_lean", &track_max_lean, "a track whose median lean in the image (du/dv) is larger is a leaf, not a stem (0 = off)", AtLeast(0.0));
   s.Add("track.max_lidar_offset", &track_max_lidar_offset, "a track whose own LIDAR returns (within its half width) are centred further off it than this fraction of its half width (median over its frames) is not a stem (0 = off)", AtLeast(0.0));
   s.Add("lidar.stem_depth", &lidar_stem_depth, "a stem's LIDAR width at its own depth (the row line's plus its returns' offset from it), not the row line's");
+  s.Add("lidar.extent_abreast_m", &lidar_extent_abreast_m, "debug.tracks: a stem's LIDAR extent is read in the scans that see it within this of abreast, along the row (0 = off)", AtLeast(0.0));
+  s.Add("lidar.extent_gap_m", &lidar_extent_gap_m, "returns of one stem in a scan lie closer than this along the row (a missing beam allowed)", GreaterThan(0.0));
   s.Add("lidar.band_m", &lidar_band_m, "row returns for the support check lie within this of the fitted row line", GreaterThan(0.0));
   s.Add("lidar.camera_above_m", &camera_above_lidar_m, "the camera's height above the LIDAR's scan plane", AtLeast(0.0));
   s.Add("lidar.camera_ahead_m", &camera_ahead_of_lidar_m, "the camera's offset ahead of the LIDAR along the row");
@@ -97,6 +100,7 @@ void StemWidthOptions::Declare(OptionSet& s) {
   s.Add("track.min_frames", &min_track_frames, "frames a track needs to count as a stem", AtLeast(1));
   s.Add("track.trim_fraction", &trim_fraction, "fraction trimmed from each end for a stem's robust mean", InRange(0.0, 0.45));
   s.Add("debug.tracks", &debug_tracks, "also write debug_tracks.csv (each track's fate) and debug_stems.csv (stem of each track group)");
+  s.Add("debug.components", &debug_components, "also write debug_components.csv (per frame, each component of the mask and the filter that dropped it)");
   s.Add("histogram_bin_mm", &histogram_bin_mm, "bin width of the per-plot histogram", GreaterThan(0.0));
 }
 
@@ -308,6 +312,21 @@ LidarCentre CentreAtDepth(const std::vector<LidarSupportFrame>& frames, double l
 
 }  // namespace
 
+double RunExtent(const std::vector<double>& sorted_x, double x, double search_m, double max_gap_m) {
+  const auto it = std::lower_bound(sorted_x.begin(), sorted_x.end(), x);
+  size_t i = sorted_x.size();
+  if (it != sorted_x.end() && *it - x <= search_m) i = static_cast<size_t>(it - sorted_x.begin());
+  if (it != sorted_x.begin() && x - *(it - 1) <= search_m && (i == sorted_x.size() || x - *(it - 1) < sorted_x[i] - x))
+    i = static_cast<size_t>(it - sorted_x.begin()) - 1;
+  if (i == sorted_x.size()) return std::nan("");
+  size_t lo = i, hi = i;
+  while (lo > 0 && sorted_x[lo] - sorted_x[lo - 1] <= max_gap_m) --lo;
+  while (hi + 1 < sorted_x.size() && sorted_x[hi + 1] - sorted_x[hi] <= max_gap_m) ++hi;
+  const double n = static_cast<double>(hi - lo + 1);
+  if (n < 3) return std::nan("");
+  return (sorted_x[hi] - sorted_x[lo]) * n / (n - 1);
+}
+
 std::vector<size_t> KeepSpacedStems(const std::vector<SpacedStem>& stems, double min_spacing, double distinct_spacing,
                                     double distinct_offset, double distinct_min_frame_ratio) {
   const auto centred = [&](const SpacedStem& s) { return distinct_spacing > 0 && s.lidar_offset <= distinct_offset; };
@@ -415,7 +434,8 @@ double LineWidth(const std::vector<double>& wp, bool median) {
 
 // Stem candidates among the components of one band of the inverted edge mask (rows y0.. of a
 // window `rows` tall); boxes in window coordinates.
-void DetectInBand(const cv::Mat& band_mask, int y0, int rows, const StemWidthOptions& o, std::vector<Detection>* out) {
+void DetectInBand(const cv::Mat& band_mask, int y0, int rows, const StemWidthOptions& o, std::vector<Detection>* out,
+                  std::vector<ComponentRecord>* records) {
   const double max_tilt = o.max_tilt_deg * M_PI / 180;
   const int correction = o.correct_morphology ? o.dilate_width - o.erode_size : 0;
   cv::Mat labels;
@@ -440,12 +460,29 @@ void DetectInBand(const cv::Mat& band_mask, int y0, int rows, const StemWidthOpt
   for (int k = 1; k < n; ++k) {
     const Box& b = boxes[static_cast<size_t>(k)];
     const int area = b.area;
-    if (area * o.bands < o.min_area_px) continue;
     const int left = b.x0, width = b.x1 - b.x0 + 1;
     const int top = b.y0, height = b.y1 - b.y0 + 1;
+    ComponentRecord record;
+    const bool logged = records != nullptr && area * o.bands * 10 >= o.min_area_px;
+    if (logged) {
+      record.box = cv::Rect(left, top + y0, width, height);
+      record.area = area;
+    }
+    auto drop = [&](const char* why) {
+      if (!logged) return;
+      record.fate = why;
+      records->push_back(record);
+    };
+    if (area * o.bands < o.min_area_px) {
+      drop("area");
+      continue;
+    }
     // A component cut by the window's side is a stem partly outside it: its width would be short.
     // (The paper's single window does not need this; tracking measures the stem in other frames.)
-    if (left == 0 || left + width >= band_mask.cols) continue;
+    if (left == 0 || left + width >= band_mask.cols) {
+      drop("side");
+      continue;
+    }
     const cv::Rect box(left, top, width, height);
     const cv::Mat component = labels(box) == k;
     const cv::Moments m = cv::moments(component, true);
@@ -454,10 +491,18 @@ void DetectInBand(const cv::Mat& band_mask, int y0, int rows, const StemWidthOpt
     const double l1 = 0.5 * (mu20 + mu02) + common, l2 = 0.5 * (mu20 + mu02) - common;
     if (!(l1 > 0)) continue;
     const double eccentricity = std::sqrt(std::max(0.0, 1 - l2 / l1));
-    if (eccentricity < o.min_eccentricity) continue;
+    record.eccentricity = eccentricity;
     const double major = 0.5 * std::atan2(2 * mu11, mu20 - mu02);  // from the image x axis
     const double tilt = std::abs(std::abs(major) - M_PI / 2);
-    if (tilt > max_tilt) continue;
+    record.tilt_deg = tilt * 180 / M_PI;
+    if (eccentricity < o.min_eccentricity) {
+      drop("eccentricity");
+      continue;
+    }
+    if (tilt > max_tilt) {
+      drop("tilt");
+      continue;
+    }
     std::vector<std::vector<cv::Point>> contours;
     cv::findContours(component, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
     std::vector<cv::Point> all;
@@ -468,7 +513,12 @@ void DetectInBand(const cv::Mat& band_mask, int y0, int rows, const StemWidthOpt
     cv::fillConvexPoly(hull_box, hull, cv::Scalar(255));
     // A stem's piece is nearly convex; the gaps between background clutter (more of them once
     // the mask is cut along edges) are ragged.
-    if (area < o.min_solidity * cv::countNonZero(hull_box)) continue;
+    const int hull_area = cv::countNonZero(hull_box);
+    record.solidity = hull_area > 0 ? static_cast<double>(area) / hull_area : 0.0;
+    if (area < o.min_solidity * hull_area) {
+      drop("solidity");
+      continue;
+    }
     Detection d;
     d.box = box;
     d.eccentricity = eccentricity;
@@ -484,7 +534,11 @@ void DetectInBand(const cv::Mat& band_mask, int y0, int rows, const StemWidthOpt
       d.wp.push_back(count > 0 ? count + correction : std::nan(""));
     }
     d.wp_mean = LineWidth(d.wp, o.lines_median);
-    if (std::isnan(d.wp_mean)) continue;
+    if (std::isnan(d.wp_mean)) {
+      drop("lines");
+      continue;
+    }
+    drop("kept");
     d.u = left + m.m10 / m.m00;
     d.v = y0 + top + m.m01 / m.m00;
     d.box.y += y0;
@@ -496,9 +550,28 @@ void DetectInBand(const cv::Mat& band_mask, int y0, int rows, const StemWidthOpt
 }  // namespace
 
 
-std::vector<Detection> DetectStems(const cv::Mat& window_gray, const StemWidthOptions& o, cv::Mat* hull_mask) {
+std::vector<Detection> DetectStems(const cv::Mat& window_gray, const StemWidthOptions& o, cv::Mat* hull_mask,
+                                   std::vector<ComponentRecord>* components, const cv::Mat& window_bgr) {
   cv::Mat edges, mask;
   cv::Canny(window_gray, edges, o.canny_low, o.canny_high);
+  // Not in the paper: edges of colour too (canny.green_red). A leaf of the stem's grey but
+  // greener leaves no grey edge where it crosses or touches a stem, so the stem's white region
+  // runs into the leaf's and the joint component fails the filters (12 of the 25 visible stems
+  // the tuning plots missed were never detected, most of them so). The colour edges only cut
+  // the mask, as the raw edges do below, and are not dilated and eroded: OR'd into the edges
+  // they doubled the stems' boundaries where both lie a pixel apart, and the morphology
+  // correction then read every stem ~1 % narrow. Found at half resolution: MJPG stores colour
+  // at half resolution anyway, and it costs a quarter.
+  cv::Mat chroma_edges;
+  if (o.canny_green_red > 0 && window_bgr.channels() == 3) {
+    cv::Mat half, g, r, chroma;
+    cv::resize(window_bgr, half, cv::Size(), 0.5, 0.5, cv::INTER_AREA);
+    cv::extractChannel(half, g, 1);
+    cv::extractChannel(half, r, 2);
+    cv::addWeighted(g, o.canny_green_red, r, -o.canny_green_red, 128, chroma);
+    cv::Canny(chroma, chroma_edges, o.canny_low, o.canny_high);
+    cv::resize(chroma_edges, chroma_edges, window_bgr.size(), 0, 0, cv::INTER_NEAREST);
+  }
   cv::dilate(edges, mask, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(o.dilate_width, o.dilate_height)));
   cv::erode(mask, mask, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(o.erode_size, o.erode_size)));
   cv::bitwise_not(mask, mask);
@@ -508,6 +581,12 @@ std::vector<Detection> DetectStems(const cv::Mat& window_gray, const StemWidthOp
     // stem's white region there are no edges (else it would not be white), so widths keep.
     cv::Mat cut;
     cv::dilate(edges, cut, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(o.cut_edges_px, o.cut_edges_px)));
+    mask.setTo(0, cut);
+  }
+  if (!chroma_edges.empty()) {
+    cv::Mat cut;
+    const int px = std::max(1, o.cut_edges_px);
+    cv::dilate(chroma_edges, cut, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(px, px)));
     mask.setTo(0, cut);
   }
   std::vector<Detection> out;
@@ -521,7 +600,7 @@ std::vector<Detection> DetectStems(const cv::Mat& window_gray, const StemWidthOp
     const int y0 = band * band_height, y1 = std::min(window_gray.rows, y0 + band_height);
     if (y1 <= y0) break;
     const cv::Mat band_mask = mask.rowRange(y0, y1).clone();
-    DetectInBand(band_mask, y0, window_gray.rows, o, &out);
+    DetectInBand(band_mask, y0, window_gray.rows, o, &out, components);
   }
   std::sort(out.begin(), out.end(), [](const Detection& a, const Detection& b) { return a.u < b.u; });
   // A leaf crossing a stem cuts it into pieces above and below: pieces that overlap in x are one
@@ -557,7 +636,15 @@ std::vector<Detection> DetectStems(const cv::Mat& window_gray, const StemWidthOp
   for (auto& d : merged) {
     int valid = 0;
     for (const double w : d.wp) valid += !std::isnan(w);
-    if (valid < o.min_lines) continue;
+    if (valid < o.min_lines) {
+      if (components) {
+        ComponentRecord r;
+        r.box = d.box;
+        r.fate = "lines";
+        components->push_back(r);
+      }
+      continue;
+    }
     cv::Mat target = (*hull_mask)(d.box);
     cv::bitwise_or(target, d.hull, target);
     kept.push_back(std::move(d));
@@ -741,6 +828,7 @@ struct Stem {
   int frames = 0;
   double flow_mm = 0, lidar_mm = 0;
   double lidar_offset = std::numeric_limits<double>::infinity();  // centring offset, for track.min_spacing_m
+  double lidar_extent_mm = std::nan("");  // the LIDAR's own width (RunExtent over the scans abreast)
 };
 
 void DrawHistogram(const fs::path& file, const std::vector<Stem>& stems, double bin_mm, const std::string& title) {
@@ -824,6 +912,7 @@ void RunStemWidth(const StemWidthRequest& request) {
   std::map<std::string, int> counts;
   std::string tracks_csv = "track,group,fate,lidar_gap_mm,lidar_gap_straight_mm,lean,lidar_offset,lidar_dy_mm,frames\n";  // debug.tracks: every track's fate
   std::string travel_csv = "frame,encoder_x_m,camera_x_m\n";
+  std::string components_csv = "capture,frame,x_px,y_px,width_px,height_px,area_px,eccentricity,tilt_deg,solidity,fate\n";
   int frames_total = 0, next_track = 1;
   double process_seconds = 0, decode_seconds = 0, process_cpu_seconds = 0;
 
@@ -971,7 +1060,14 @@ void RunStemWidth(const StemWidthRequest& request) {
       std::vector<Detection> detections;
       if (status.empty()) {
         cv::Mat hull_mask;
-        detections = DetectStems(window, o, &hull_mask);
+        std::vector<ComponentRecord> records;
+        detections = DetectStems(window, o, &hull_mask, o.debug_components ? &records : nullptr,
+                                 o.canny_green_red > 0 && frame.channels() == 3 ? frame(roi) : cv::Mat());
+        for (const ComponentRecord& r : records)
+          components_csv += cap.id + "," + std::to_string(n) + "," + std::to_string(r.box.x + o.window_x) + "," +
+                            std::to_string(r.box.y + o.window_y) + "," + std::to_string(r.box.width) + "," +
+                            std::to_string(r.box.height) + "," + std::to_string(r.area) + "," + Num(r.eccentricity, 3) + "," +
+                            Num(r.tilt_deg, 1) + "," + Num(r.solidity, 3) + "," + r.fate + "\n";
         if (detections.empty()) status = "no_stem";
         else if (!per_frame_flow) {
           // no per-frame flow (above)
@@ -1096,6 +1192,7 @@ void RunStemWidth(const StemWidthRequest& request) {
               f.half_m = 0.5 * k * f.depth_m;
               f.ray = (cx - u) / fx;
               f.lateral_m = distance + cap.camera_from_lidar_lateral_m;
+              f.t_scan = lidar.ScanTime(*scan_i);
             }
             tr.support.push_back(f);
           }
@@ -1145,7 +1242,45 @@ void RunStemWidth(const StemWidthRequest& request) {
     for (const Track& t : closed)
       for (const int m : t.members) track_slope[m] = TrackSlope(t);
     const size_t first_stem = stems.size();
-    for (const Track& t : closed) make_stem(t);
+    // debug.tracks: the LIDAR's own width of each stem, from the scans that see it abreast (its
+    // beams cross the row nearly square on, so the 1 cm range noise hardly moves them along it):
+    // the stem's place at the LIDAR's height, carried to each scan by the encoder's travel.
+    std::vector<double> encoder_x(travel.size(), 0.0);
+    for (size_t f = 0; f < travel.size(); ++f) encoder_x[f] = (f ? encoder_x[f - 1] : 0.0) + travel[f];
+    auto encoder_at = [&](double ts) {
+      const double p = std::clamp(ts * cap.fps, 0.0, static_cast<double>(encoder_x.size() - 1));
+      const size_t f = static_cast<size_t>(p);
+      const double w = p - static_cast<double>(f);
+      return f + 1 < encoder_x.size() ? (1 - w) * encoder_x[f] + w * encoder_x[f + 1] : encoder_x[f];
+    };
+    auto lidar_extent = [&](const Track& t) {
+      if (!o.debug_tracks || !(o.lidar_extent_abreast_m > 0) || t.support.empty()) return std::nan("");
+      const double lean = o.lidar_gap_lean ? Median(t.leans) : 0.0;
+      const LidarCentre centre = TrackLidarCentre(t.support, lean, fx, o.lidar_surface_fraction);
+      const double dy = std::isfinite(centre.dy_m) ? centre.dy_m : 0.0;
+      std::vector<double> place, half;
+      for (const LidarSupportFrame& f : t.support) {
+        if (f.band_x == nullptr) continue;
+        place.push_back(CarriedDown(f, lean, fx, f.depth_m + dy) + encoder_at(f.t_scan));
+        half.push_back(f.half_m);
+      }
+      if (place.empty()) return std::nan("");
+      const double x0 = Median(place), h = Median(half);
+      std::vector<double> extents;
+      for (size_t i = 0; i < static_cast<size_t>(lidar.scans()); ++i) {
+        if (!lidar.fitted(i)) continue;
+        const double x = x0 - encoder_at(lidar.ScanTime(i));
+        if (std::abs(x) > o.lidar_extent_abreast_m) continue;
+        const double e = RunExtent(lidar.BandX(i), x, h + o.lidar_extent_gap_m, o.lidar_extent_gap_m);
+        if (!std::isnan(e)) extents.push_back(1000 * e);
+      }
+      return extents.empty() ? std::nan("") : Median(std::move(extents));
+    };
+    for (const Track& t : closed) {
+      const size_t before = stems.size();
+      make_stem(t);
+      if (stems.size() > before) stems.back().lidar_extent_mm = lidar_extent(t);
+    }
     if (o.min_spacing_m > 0) {
       // Two stems of one row stand apart: two tracks whose positions along the row are closer
       // than that and that were seen at the same time (else merging joined them) are one stem
@@ -1210,12 +1345,14 @@ void RunStemWidth(const StemWidthRequest& request) {
   WriteFileAtomic(run.Output("stems.csv"), stems_csv);
   WriteFileAtomic(run.Output("plot_stem_width.csv"), plot_csv);
   if (o.debug_tracks) {
-    std::string groups = "group,stem\n";
-    for (size_t i = 0; i < stems.size(); ++i) groups += std::to_string(stems[i].track) + "," + std::to_string(i + 1) + "\n";
+    std::string groups = "group,stem,lidar_extent_mm\n";
+    for (size_t i = 0; i < stems.size(); ++i)
+      groups += std::to_string(stems[i].track) + "," + std::to_string(i + 1) + "," + Num(stems[i].lidar_extent_mm, 2) + "\n";
     WriteFileAtomic(run.Output("debug_tracks.csv"), tracks_csv);
     WriteFileAtomic(run.Output("debug_stems.csv"), groups);
     WriteFileAtomic(run.Output("debug_travel.csv"), travel_csv);
   }
+  if (o.debug_components) WriteFileAtomic(run.Output("debug_components.csv"), components_csv);
   DrawHistogram(run.Output("histogram.png"), stems, o.histogram_bin_mm, scan.plot);
   Json frame_counts = Json::object();
   for (const auto& [k, v] : counts) frame_counts[k] = v;

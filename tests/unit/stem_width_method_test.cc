@@ -139,6 +139,42 @@ TEST(StemWidthForeground, LeafAcrossTheStemIsCutAway) {
   EXPECT_NEAR(found[0].u, 90, 2.0);
 }
 
+// Leaves of the stem's grey but greener, crossing it in every band: the grey edges leave the
+// stem's pieces joined to the leaves, which reach the window's sides, so nothing passes; the
+// colour edges (canny.green_red) cut the pieces free, at the stem's width.
+TEST(StemWidthForeground, LeafOfTheStemsGreyIsCutAwayByItsColour) {
+  cv::Mat grey = ClutteredWindow();
+  const int left = 70, width = 40;
+  grey.colRange(left, left + width).setTo(150);
+  cv::Mat bgr;
+  cv::cvtColor(grey, bgr, cv::COLOR_GRAY2BGR);  // background and stem: G - R = 0
+  const cv::Vec3b leaf(101, 190, 90);             // grey 0.114 B + 0.587 G + 0.299 R = 150, G - R = 100
+  for (const int top : {70, 250, 370}) bgr.rowRange(top, top + 40).setTo(leaf);
+  cv::cvtColor(bgr, grey, cv::COLOR_BGR2GRAY);
+  StemWidthOptions o;
+  cv::Mat hull;
+  o.canny_green_red = 0;
+  EXPECT_TRUE(DetectStems(grey, o, &hull, nullptr, bgr).empty());
+  o.canny_green_red = 2;
+  const auto found = DetectStems(grey, o, &hull, nullptr, bgr);
+  ASSERT_EQ(found.size(), 1u);
+  EXPECT_NEAR(found[0].wp_mean, width, kPixelWidthTolerancePx);
+  EXPECT_NEAR(found[0].u, left + width / 2.0, 2.0);
+  // Without the colour window, grey edges only (the paper), whatever the option.
+  EXPECT_TRUE(DetectStems(grey, o, &hull).empty());
+}
+
+// A stem's run of LIDAR returns, and where none is.
+TEST(StemWidthLidar, RunExtentSpansOneStemsReturns) {
+  std::vector<double> x;
+  for (int i = 0; i <= 12; ++i) x.push_back(0.100 + 0.0017 * i);  // a 22 mm stem, 1.7 mm beam steps
+  for (int i = 0; i <= 6; ++i) x.push_back(0.140 + 0.0017 * i);   // the next stem, 2 cm on
+  const double e = RunExtent(x, 0.111, 0.015, 0.005);
+  EXPECT_NEAR(e, 0.0017 * 12 * 13 / 12, 1e-9);
+  EXPECT_TRUE(std::isnan(RunExtent(x, 0.300, 0.015, 0.005)));
+  EXPECT_NEAR(RunExtent(x, 0.145, 0.015, 0.005), 0.0017 * 6 * 7 / 6, 1e-9);
+}
+
 TEST(StemWidthForeground, StemCutByTheWindowSideAndBlankWindowGiveNothing) {
   StemWidthOptions o;
   cv::Mat hull;

@@ -21,6 +21,14 @@ struct StemWidthOptions {
   int window_x = 0, window_y = 0, window_width = 192, window_height = 0;
   // Foreground (paper 3.1): Canny, dilate, erode, invert; tuned per crop.
   double canny_low = 40, canny_high = 120;
+  // Edges of colour as well as of grey (not in the paper): Canny (the same thresholds) also on
+  // weight x (G - R) + 128 at half resolution, and the mask cut along those edges. Leaves are
+  // greener than the stems' sheaths; where one of the stem's grey crosses or touches it, the
+  // grey edges leave the two joined (most of the stems the tuning plots never detected). Off:
+  // with 2, tuning plots found 526 -> 542 of 548 visible stems and the LIDAR plot means were no
+  // better (rms error 0.253 -> 0.252 mm), the flow means worse (worst 95.82 -> 95.45 %, the
+  // short pass 97.98 -> 96.45 %, under its test's 97.5); docs/stem-width.md, round 8. 0 = off.
+  double canny_green_red = 0;
   // The paper dilates by 25x3 and erodes by 15x15. The dilation erases every stem narrower than
   // itself in pixels (25 px: 13.5 mm at 30 cm; the 21 px of the round before still lost the
   // 9-11 mm stems, and the plot means read up to 7 % high by selection), so 15 x 3 and 9 x 9:
@@ -151,6 +159,12 @@ struct StemWidthOptions {
   // surface term stays). Stems stand 8 mm (sd) off the row line, ~2.7 % of the depth each.
   bool lidar_stem_depth = true;
   double lidar_band_m = 0.03;           // row returns: within this of the fitted row line
+  // debug.tracks: a stem's LIDAR extent (its run of row returns along the row, debug_stems.csv),
+  // read in the scans that see it within this of abreast (the 1 cm range noise moves returns
+  // along the row by its sine). Diagnosis only: as a per-stem width check it flagged wide stems
+  // beside a neighbour (their runs merge) more than partly hidden ones (round 8).
+  double lidar_extent_abreast_m = 0.05;
+  double lidar_extent_gap_m = 0.005;    // a stem's returns lie closer (beam step ~1.7 mm at 0.38 m)
   double camera_above_lidar_m = 0.2;    // heights (the simulated rig: 0.45 and 0.25 m)
   double camera_ahead_of_lidar_m = 0;   // along the row (the simulated rig: the same x)
   bool lidar_gap_lean = true;           // carry the position down along the stem's lean in the image
@@ -160,6 +174,7 @@ struct StemWidthOptions {
   double trim_fraction = 0.2;       // each end, for a stem's robust mean over its frames
   double histogram_bin_mm = 2;
   bool debug_tracks = false;        // debug_tracks.csv / debug_stems.csv for scripts/diagnose-stem-width
+  bool debug_components = false;    // debug_components.csv: every sizeable component's fate per frame (same script)
 
   // The scans' row returns are kept (and each frame's support computed) for these.
   bool UsesLidarBand() const { return track_max_lidar_gap_m > 0 || track_max_lidar_offset > 0 || lidar_stem_depth; }

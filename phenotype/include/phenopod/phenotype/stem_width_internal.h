@@ -54,6 +54,7 @@ struct LidarSupportFrame {
   double half_m = 0;
   double lateral_m = 0;  // the LIDAR's distance to the row line
   double ray = 0;        // (cx - u) / f: x_m moves by ray x a change of depth
+  double t_scan = 0;     // the scan's time (for lidar extent: the stem's place in other scans)
 };
 // The track's median gap to the row returns, each frame's position carried down dz_px rows
 // along `lean` (du/dv of the stem in the image; 0 = straight down). +inf without frames.
@@ -89,6 +90,12 @@ struct SpacedStem {
 std::vector<size_t> KeepSpacedStems(const std::vector<SpacedStem>& stems, double min_spacing, double distinct_spacing,
                                     double distinct_offset, double distinct_min_frame_ratio);
 
+// The LIDAR's own width of a stem in one scan: the run of sorted row returns around x (the
+// nearest return within search_m of x starts it; neighbours closer than max_gap_m extend it),
+// its extent scaled by n / (n - 1) (n evenly spaced beams across a width span n - 1 steps).
+// NaN when no return lies within search_m or the run has fewer than 3 returns.
+double RunExtent(const std::vector<double>& sorted_x, double x, double search_m, double max_gap_m);
+
 class LidarDistances {
  public:
   LidarDistances(const std::filesystem::path& file, const StemWidthOptions& o);
@@ -100,6 +107,7 @@ class LidarDistances {
   const std::vector<double>& BandX(size_t i) const { return band_x_[i]; }
   const std::vector<double>& BandDy(size_t i) const { return band_dy_[i]; }
   int scans() const { return static_cast<int>(t_.size()); }
+  bool fitted(size_t i) const { return !std::isnan(lateral_[i]); }
   int empty_scans() const { return empty_scans_; }
 
  private:
@@ -119,9 +127,24 @@ struct Detection {
   double lean = 0;          // du/dv of the major axis (signed: + leans right going down)
 };
 
+// For debug.components (diagnosis of stems never detected): a component of the inverted mask
+// and the first filter that dropped it ("area", "side", "eccentricity", "tilt", "solidity",
+// "lines"; "kept"), with the measures computed up to that filter (NaN after it).
+struct ComponentRecord {
+  cv::Rect box;  // window coordinates
+  int area = 0;
+  double eccentricity = std::numeric_limits<double>::quiet_NaN();
+  double tilt_deg = std::numeric_limits<double>::quiet_NaN();
+  double solidity = std::numeric_limits<double>::quiet_NaN();
+  std::string fate;
+};
+
 // Foreground extraction (paper 3.1) on the grey window: Canny, dilate, erode, invert,
-// components by size, eccentricity and tilt, convex hull, widths on N lines.
-std::vector<Detection> DetectStems(const cv::Mat& window_gray, const StemWidthOptions& o, cv::Mat* hull_mask);
+// components by size, eccentricity and tilt, convex hull, widths on N lines. components
+// (optional): every component of at least a tenth of components.min_area_px (per band), with
+// its fate. window_bgr (optional): the same window in colour, for canny.green_red's edges.
+std::vector<Detection> DetectStems(const cv::Mat& window_gray, const StemWidthOptions& o, cv::Mat* hull_mask,
+                                   std::vector<ComponentRecord>* components = nullptr, const cv::Mat& window_bgr = cv::Mat());
 
 // The median x flow over a detection's hull (flow computed at `scale`), in window px per frame.
 double MedianFlowX(const cv::Mat& flow, const Detection& d, double scale);
