@@ -1,5 +1,6 @@
 #include "phenopod/reconstruct/turntable.h"
 
+#include <pcl/filters/radius_outlier_removal.h>
 #include <pcl/filters/statistical_outlier_removal.h>
 #include <pcl/filters/voxel_grid.h>
 #include <pcl/point_cloud.h>
@@ -38,7 +39,11 @@ void TurntableOptions::Declare(OptionSet& s) {
               "what ICP may correct: turntable = yaw about the axis and an x/y shift; rigid = 6 DOF");
   s.Add("turntable.fusion_voxel_m", &fusion_voxel_m, "voxel size of the fused cloud, m", InRange(0.0002, 0.05));
   s.Add("turntable.outlier_neighbours", &outlier_neighbours, "statistical outlier removal: neighbours", InRange(2, 200));
-  s.Add("turntable.outlier_sigma", &outlier_sigma, "statistical outlier removal: threshold in sd", InRange(0.1, 10.0));
+  s.Add("turntable.outlier_sigma", &outlier_sigma, "fused cloud, statistical outlier removal: threshold in sd (0 = off)", InRange(0.0, 10.0));
+  s.Add("turntable.frame_outlier_sigma", &frame_outlier_sigma,
+        "each frame before ICP and fusion, statistical outlier removal: threshold in sd (0 = off)", InRange(0.0, 10.0));
+  s.Add("turntable.radius_outlier_m", &radius_outlier_m, "fused cloud, radius outlier removal: radius, m (0 = off)", InRange(0.0, 0.05));
+  s.Add("turntable.radius_min_neighbours", &radius_min_neighbours, "fused cloud, radius outlier removal: neighbours needed within the radius", InRange(1, 1000));
 }
 
 void TurntableOptions::Check() const { CheckDeclared(*this); }
@@ -171,6 +176,18 @@ TurntableResult FuseTurntable(const Scan& scan, const TurntableOptions& o) {
     const Capture& c = scan.captures[k];
     result.world_from_camera[k] = NominalWorldFromCamera(c, camera);
     clouds[k] = FrameCloud(ReadRgbdFrame(c, intrinsics), result.world_from_camera[k], scan, o);
+    // Within one frame the depth noise lies along the view ray, across a surface the camera sees
+    // face-on, so the filter takes as many points from in front of the surface as from behind it;
+    // on the fused cloud it takes more of the points pushed off a convex stem than into it.
+    if (o.frame_outlier_sigma > 0 && clouds[k]->size() > static_cast<size_t>(o.outlier_neighbours) + 1) {
+      pcl::StatisticalOutlierRemoval<pcl::PointXYZRGBNormal> sor;
+      sor.setInputCloud(clouds[k]);
+      sor.setMeanK(o.outlier_neighbours);
+      sor.setStddevMulThresh(o.frame_outlier_sigma);
+      auto kept = std::make_shared<Cloud>();
+      sor.filter(*kept);
+      clouds[k] = kept;
+    }
     result.frames[k].capture = c.id;
     result.frames[k].points = clouds[k]->size();
   });
@@ -262,12 +279,26 @@ TurntableResult FuseTurntable(const Scan& scan, const TurntableOptions& o) {
     const Eigen::Vector3d p = v.position / v.count;
     fused->push_back(pcl::PointXYZ(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z())));
   }
-  pcl::StatisticalOutlierRemoval<pcl::PointXYZ> sor;
-  sor.setInputCloud(fused);
-  sor.setMeanK(o.outlier_neighbours);
-  sor.setStddevMulThresh(o.outlier_sigma);
-  pcl::Indices kept;
-  sor.filter(kept);
+  pcl::Indices kept(fused->size());
+  for (size_t i = 0; i < kept.size(); ++i) kept[i] = static_cast<pcl::index_t>(i);
+  if (o.outlier_sigma > 0 && fused->size() > static_cast<size_t>(o.outlier_neighbours) + 1) {
+    pcl::StatisticalOutlierRemoval<pcl::PointXYZ> sor;
+    sor.setInputCloud(fused);
+    sor.setMeanK(o.outlier_neighbours);
+    sor.setStddevMulThresh(o.outlier_sigma);
+    sor.filter(kept);
+  }
+  // A radius well above the noise counts neighbours over the whole local surface, about as many
+  // for a point pushed off the stem as for one pushed into it, and only isolated ones fail.
+  if (o.radius_outlier_m > 0) {
+    auto indices = std::make_shared<pcl::Indices>(kept);
+    pcl::RadiusOutlierRemoval<pcl::PointXYZ> ror;
+    ror.setInputCloud(fused);
+    ror.setIndices(indices);
+    ror.setRadiusSearch(o.radius_outlier_m);
+    ror.setMinNeighborsInRadius(o.radius_min_neighbours);
+    ror.filter(kept);
+  }
 
   std::vector<Eigen::Vector3d> positions, normals;
   std::vector<double> red, green, blue, views, confidence;
