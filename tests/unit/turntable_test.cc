@@ -78,6 +78,26 @@ TEST(Turntable, FusesFramesOntoTheTrueSurface) {
     EXPECT_TRUE(result.cloud.Has(c)) << c;
 }
 
+// The variant cleanup (docs/reconstruct-turntable.md; off by default): the statistical filter on
+// each frame and a radius count on the fused cloud. It keeps the noise tails the fused filter
+// removed, so accuracy drops a little; measured on seed 5: accuracy 0.960, completeness 0.986.
+TEST(Turntable, PerFrameFilterAndRadiusCountStayOnTheSurface) {
+  TempDir dir;
+  const fs::path folder = MakeTurntableScan(dir.path(), 5);
+  TurntableOptions o;
+  o.frame_outlier_sigma = 2.0;
+  o.outlier_sigma = 0.0;
+  o.radius_outlier_m = 0.006;
+  o.radius_min_neighbours = 8;
+  const TurntableResult result = FuseTurntable(LoadScan(folder), o);
+  ASSERT_GT(result.cloud.size(), 10000u);
+  for (const auto& f : result.frames) EXPECT_TRUE(f.registered) << f.capture << ": " << f.note;
+  const PlyCloud gt = ReadPly(folder / "gt" / "points.ply");
+  const auto figures = EvaluateCloud(result.cloud, gt, {0.005}, TurntableSim().gt_point_spacing_m);
+  EXPECT_GE(figures[0].plant_accuracy, kMinPlantAccuracy5mm);
+  EXPECT_GE(figures[0].plant_completeness, kMinPlantCompleteness5mm);
+}
+
 // A greenhouse stem is 6-16 mm thick, 4-9 pixels at the camera's 1.1 m, and the sensor drops
 // pixels at its silhouette edges; normals from central differences alone (both pixel neighbours
 // valid) kept only the stem's middle. Seed 9001 has a thin stem; its stem completeness at 5 mm
