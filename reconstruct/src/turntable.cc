@@ -38,7 +38,7 @@ void TurntableOptions::Declare(OptionSet& s) {
               {{"turntable", TurntableMotion::kTurntable}, {"rigid", TurntableMotion::kRigid}},
               "what ICP may correct: turntable = yaw about the axis and an x/y shift; rigid = 6 DOF");
   s.Add("turntable.fusion_voxel_m", &fusion_voxel_m, "voxel size of the fused cloud, m", InRange(0.0002, 0.05));
-  s.Add("turntable.outlier_neighbours", &outlier_neighbours, "statistical outlier removal: neighbours", InRange(2, 200));
+  s.Add("turntable.outlier_neighbours", &outlier_neighbours, "statistical outlier removal (fused cloud and each frame): neighbours", InRange(2, 200));
   s.Add("turntable.outlier_sigma", &outlier_sigma, "fused cloud, statistical outlier removal: threshold in sd (0 = off)", InRange(0.0, 10.0));
   s.Add("turntable.frame_outlier_sigma", &frame_outlier_sigma,
         "each frame before ICP and fusion, statistical outlier removal: threshold in sd (0 = off)", InRange(0.0, 10.0));
