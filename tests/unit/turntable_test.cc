@@ -63,17 +63,22 @@ PoseErrors AngleErrors(const fs::path& folder, const std::vector<Eigen::Matrix4d
 constexpr double kMinPlantAccuracy5mm = 0.90;
 constexpr double kMinPlantCompleteness5mm = 0.85;
 
-TEST(Turntable, FusesFramesOntoTheTrueSurface) {
-  TempDir dir;
-  const fs::path folder = MakeTurntableScan(dir.path(), 5);
-  const Scan scan = LoadScan(folder);
-  const TurntableResult result = FuseTurntable(scan, TurntableOptions{});
-  ASSERT_GT(result.cloud.size(), 10000u);
+// Fuses seed 5 with `options`, checks every frame registered and the 5 mm surface bounds.
+TurntableResult FuseSeed5OntoTheTrueSurface(const fs::path& dir, const TurntableOptions& options) {
+  const fs::path folder = MakeTurntableScan(dir, 5);
+  TurntableResult result = FuseTurntable(LoadScan(folder), options);
+  EXPECT_GT(result.cloud.size(), 10000u);
   for (const auto& f : result.frames) EXPECT_TRUE(f.registered) << f.capture << ": " << f.note;
   const PlyCloud gt = ReadPly(folder / "gt" / "points.ply");
   const auto figures = EvaluateCloud(result.cloud, gt, {0.005}, TurntableSim().gt_point_spacing_m);
   EXPECT_GE(figures[0].plant_accuracy, kMinPlantAccuracy5mm);
   EXPECT_GE(figures[0].plant_completeness, kMinPlantCompleteness5mm);
+  return result;
+}
+
+TEST(Turntable, FusesFramesOntoTheTrueSurface) {
+  TempDir dir;
+  const TurntableResult result = FuseSeed5OntoTheTrueSurface(dir.path(), TurntableOptions{});
   for (const char* c : {"x", "y", "z", "nx", "ny", "nz", "red", "green", "blue", "views", "confidence"})
     EXPECT_TRUE(result.cloud.Has(c)) << c;
 }
@@ -83,19 +88,12 @@ TEST(Turntable, FusesFramesOntoTheTrueSurface) {
 // removed, so accuracy drops a little; measured on seed 5: accuracy 0.960, completeness 0.986.
 TEST(Turntable, PerFrameFilterAndRadiusCountStayOnTheSurface) {
   TempDir dir;
-  const fs::path folder = MakeTurntableScan(dir.path(), 5);
   TurntableOptions o;
   o.frame_outlier_sigma = 2.0;
   o.outlier_sigma = 0.0;
   o.radius_outlier_m = 0.006;
   o.radius_min_neighbours = 8;
-  const TurntableResult result = FuseTurntable(LoadScan(folder), o);
-  ASSERT_GT(result.cloud.size(), 10000u);
-  for (const auto& f : result.frames) EXPECT_TRUE(f.registered) << f.capture << ": " << f.note;
-  const PlyCloud gt = ReadPly(folder / "gt" / "points.ply");
-  const auto figures = EvaluateCloud(result.cloud, gt, {0.005}, TurntableSim().gt_point_spacing_m);
-  EXPECT_GE(figures[0].plant_accuracy, kMinPlantAccuracy5mm);
-  EXPECT_GE(figures[0].plant_completeness, kMinPlantCompleteness5mm);
+  FuseSeed5OntoTheTrueSurface(dir.path(), o);
 }
 
 // A greenhouse stem is 6-16 mm thick, 4-9 pixels at the camera's 1.1 m, and the sensor drops
