@@ -229,6 +229,7 @@ std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const
   const auto clusters = ClusterAlongAxis(Junctions(stem, pts, margin, shell), o.node_gap_m);
   struct Blade {
     double z0, z1, angle, node_z;
+    size_t node;  // index in `nodes`, so a node moved below keeps its blades' node_z with it
   };
   std::vector<Blade> shell_blades;
   std::vector<bool> shell_seed(pts.position.size(), false);
@@ -247,7 +248,7 @@ std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const
     Frame(stem.TangentAt(node.z), &e1, &e2);
     for (const auto& group : SplitByAngle(cluster, o)) {
       node.leaves.push_back(BladeOf(group, e1, e2));
-      shell_blades.push_back({group.front().z, group.back().z, MeanAngle(group), node.z});
+      shell_blades.push_back({group.front().z, group.back().z, MeanAngle(group), node.z, nodes.size()});
       for (const auto& j : group) {
         shell_seed[j.point] = true;
         shell_node_of[j.point] = static_cast<int>(nodes.size());
@@ -316,7 +317,11 @@ std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const
     // junction) and above the node below by at least the node gap. A steep blade (15-20 deg from
     // vertical) with 3 cm of its base hidden sits 1-1.5 cm high, so the gap is no bound on the
     // shift (the tuning set's three worst, 10-12 mm high, moved to within -4..-1 mm).
-    std::vector<std::pair<double, int>> shell_base(nodes.size(), {0.0, 0});  // height, seeds of the node
+    struct BaseLine {
+      double z = 0;   // where the base patch's line meets the stem surface
+      int seeds = 0;  // the node's junction points in that patch
+    };
+    std::vector<BaseLine> shell_base(nodes.size());
     if (o.node_reach_edge_m > 0 && o.node_shell_base_height) {
       for (const auto& group : groups) {
         std::map<int, int> seeds;
@@ -325,17 +330,19 @@ std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const
         if (seeds.empty()) continue;
         const auto best = std::max_element(seeds.begin(), seeds.end(), [](const auto& a, const auto& b) { return a.second < b.second; });
         auto& slot = shell_base[static_cast<size_t>(best->first)];
-        if (best->second <= slot.second) continue;
+        if (best->second <= slot.seeds) continue;
         slot = {ExtrapolatedHeight(group, pts, stem, o.node_reach_m), best->second};
       }
     }
     for (size_t n = 0; n < shell_base.size(); ++n) {
-      const double z = shell_base[n].first;
+      const double z = shell_base[n].z;
       const double below = n > 0 ? nodes[n - 1].z + o.node_gap_m : stem.base_z;
-      if (shell_base[n].second == 0 || z >= nodes[n].z || z < below) continue;
+      if (shell_base[n].seeds == 0 || z >= nodes[n].z || z < below) continue;
       spdlog::debug("shell node z {:.4f}: its base line meets the stem at {:.4f}", nodes[n].z, z);
       nodes[n].z = z;
       nodes[n].position = stem.CentreAt(z);
+      for (auto& b : shell_blades)
+        if (b.node == n) b.node_z = z;
     }
     {
       for (const auto& group : groups) {
