@@ -185,12 +185,19 @@ class Solver {
 
   // 1 - weighted NCC against one source, in [0, 2]; 2 when the window leaves the source.
   float PhotometricCost(const Window& w, int x, int y, const Eigen::Matrix3f& h, const SourceGeometry& g) const {
+    // The homography applied to the window centre, then stepped per offset (h is column-major):
+    // the product written out, because Eigen's 3x3 * 3x1 was not inlined here (8 % of the run).
+    const float* m = h.data();
+    const float bx = x + 0.5f, by = y + 0.5f;
+    const float cx = m[0] * bx + m[3] * by + m[6], cy = m[1] * bx + m[4] * by + m[7], cz = m[2] * bx + m[5] * by + m[8];
     double s1 = 0, s2 = 0, s12 = 0;
     for (size_t k = 0; k < offsets_.size(); ++k) {
-      const Eigen::Vector3f q = h * Eigen::Vector3f(x + offsets_[k][0] + 0.5f, y + offsets_[k][1] + 0.5f, 1.0f);
-      if (q.z() <= 0) return 2.0f;
+      const float dx = static_cast<float>(offsets_[k][0]), dy = static_cast<float>(offsets_[k][1]);
+      const float qz = cz + m[2] * dx + m[5] * dy;
+      if (qz <= 0) return 2.0f;
+      const float inv = 1.0f / qz;
       float v;
-      if (!Sample(*g.grey, q.x() / q.z(), q.y() / q.z(), &v)) return 2.0f;
+      if (!Sample(*g.grey, (cx + m[0] * dx + m[3] * dy) * inv, (cy + m[1] * dx + m[4] * dy) * inv, &v)) return 2.0f;
       const float wt = w.weight[k];
       s1 += wt * v;
       s2 += wt * v * v;
@@ -310,8 +317,17 @@ class Solver {
       const Eigen::Vector3f ray = Ray(x + 0.5f, y + 0.5f);
       Hypothesis best = hyp_[i];
       float best_cost = cost_[i];
+      // Candidates already costed this sweep (the current plane first). Propagation copies planes
+      // exactly, so converged regions and the 2x2 blocks of an upsampled map offer the same plane
+      // from several neighbours: costing it again would only repeat the same sums.
+      std::array<Hypothesis, 12> tried;
+      size_t n_tried = 0;
+      tried[n_tried++] = best;
       auto consider = [&](const Hypothesis& h) {
         if (!(h.depth >= ref_.min_depth && h.depth <= ref_.max_depth)) return;
+        for (size_t t = 0; t < n_tried; ++t)
+          if (std::abs(tried[t].depth - h.depth) <= 1e-6f * h.depth && tried[t].normal.dot(h.normal) >= 1.0f - 1e-7f) return;
+        if (n_tried < tried.size()) tried[n_tried++] = h;
         const float c = Cost(w, x, y, h, geometric);
         if (c < best_cost) {
           best_cost = c;
