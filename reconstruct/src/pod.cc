@@ -22,6 +22,7 @@ namespace fs = std::filesystem;
 void PodOptions::Declare(OptionSet& s) {
   sfm.Declare(s);
   s.Add("pod.max_image_size", &max_image_size, "depth maps are computed at this longer image side, px (images are undistorted and scaled down)", InRange(64, 8192));
+  s.Add("pod.max_image_scale", &max_image_scale, "depth maps are computed at most at this fraction of the camera's image size (the smaller of this and max_image_size applies)", InRange(0.05, 1.0));
   s.Add("pod.depth_cameras", &depth_cameras, "rig cameras that get a depth map, comma-separated, or 'all'", NonEmpty());
   s.Add("pod.sources", &sources, "source views per depth map (sharing >= 10 sparse points; ranked by triangulation angle)", InRange(1, 32));
   s.Add("pod.source_angle_deg", &source_angle_deg, "source views whose triangulation angle at the reference's median sparse depth is nearest to this come first, deg", InRange(0.0, 45.0));
@@ -282,7 +283,7 @@ void RunPod(const Scan& scan, StageRun& run, const PodOptions& o, const std::str
     const SfmImage& image = sfm.images[static_cast<size_t>(k)];
     const SparseImage& s = sfm.model.images.at(image.image_id);
     const CameraIntrinsics& camera = cameras.at(s.camera_id);
-    const double scale = std::min(1.0, static_cast<double>(o.max_image_size) / std::max(camera.width, camera.height));
+    const double scale = std::min(o.max_image_scale, static_cast<double>(o.max_image_size) / std::max(camera.width, camera.height));
     const cv::Mat grey = cv::imread(image.file.string(), cv::IMREAD_GRAYSCALE);
     if (grey.empty()) throw InputError(image.file, "cannot be decoded as an image");
     MvsView v = Undistort(grey, camera, scale);

@@ -38,8 +38,10 @@ struct PatchMatchOptions {
   double max_geometric_px = 1.0; // after the geometric pass, pixels whose mean forward-backward
                                  // error over their best views exceeds this get depth 0
   int seed = 1;                  // the random initialisation and refinement are deterministic
-  int scales = 2;                // coarse-to-fine (ACMM): 2 = a photometric + geometric pass at
-                                 // half resolution first, upsampled as the start of the full one
+  int scales = 3;                // coarse-to-fine (ACMM): 2 = a photometric + geometric pass at
+                                 // half resolution first, upsampled as the start of the full one;
+                                 // 3 (a quarter first): at 560 px on the field scans, 0.78 of the
+                                 // CPU of 2 scales at 480 px for more accuracy (docs/reconstruct-pod.md)
   int upsampled_iterations = 2;  // geometric iterations on the upsampled maps at each finer scale
 
   void Declare(OptionSet& s);

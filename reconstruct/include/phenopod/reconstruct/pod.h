@@ -21,8 +21,17 @@ struct PodOptions {
 
   SfmOptions sfm;
   // Depth maps are computed on images undistorted and scaled so their longer side is at most
-  // this many pixels (chosen by measuring accuracy against time: docs/reconstruct-pod.md).
-  int max_image_size = 320;
+  // this many pixels, and at most `max_image_scale` of the camera's own size (chosen by measuring
+  // accuracy against time: docs/reconstruct-pod.md). On the field pod's 1280x960 images 560 px
+  // (scale 0.44) raised plant accuracy at 2 mm against a dense ground truth from 0.55 to 0.78
+  // (seed 11) for 1.6x the run's CPU time, within the one-height time target; 640 px was more
+  // accurate still but would leave no margin on that target.
+  int max_image_size = 560;
+  // The scale cap: at least 2x down, because the averaging of a downscale is what brings the
+  // sensor noise under the leaves' weak texture. On the 640x480 sample, 560 px (scale 0.875) lost
+  // whole-scene accuracy at 5 mm (0.771 against 0.807 at 320 px, scale 0.5), and 640 px (no
+  // downscale) was less accurate than 320 px before (0.526 against 0.561 plant accuracy at 2 mm).
+  double max_image_scale = 0.5;
   // Cameras that get a depth map, comma-separated rig names; "all" = every registered image.
   // Default: the four centre cameras and the two verged end cameras (docs/reconstruct-pod.md).
   std::string depth_cameras = "cam01,cam02,cam05,cam06,cam08,cam09";
