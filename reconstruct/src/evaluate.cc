@@ -8,7 +8,6 @@
 #include <map>
 #include <string>
 
-
 #include "phenopod/core/error.h"
 #include "phenopod/core/geometry.h"
 #include "phenopod/core/labels.h"

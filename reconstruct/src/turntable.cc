@@ -46,7 +46,15 @@ void TurntableOptions::Declare(OptionSet& s) {
   s.Add("turntable.radius_min_neighbours", &radius_min_neighbours, "fused cloud, radius outlier removal: neighbours needed within the radius", InRange(1, 1000));
 }
 
-void TurntableOptions::Check() const { CheckDeclared(*this); }
+void TurntableOptions::Check() const {
+  CheckDeclared(*this);
+  // The fused cloud holds one point per voxel: a radius under two voxels holds at most the 8
+  // face and edge neighbours of a flat surface, and a higher count would empty the cloud.
+  if (radius_outlier_m > 0 && radius_outlier_m < 2 * fusion_voxel_m)
+    throw UsageError(fmt::format("reconstruct.turntable.radius_outlier_m = {} must be 0 (off) or at least two "
+                                 "fusion voxels ({} m): the fused cloud has one point per voxel",
+                                 radius_outlier_m, 2 * fusion_voxel_m));
+}
 
 Json TurntableResult::Figures() const {
   Json frames_json = Json::array();
@@ -300,6 +308,10 @@ TurntableResult FuseTurntable(const Scan& scan, const TurntableOptions& o) {
     ror.filter(kept);
   }
 
+  if (kept.empty())
+    throw InputError(scan.file, fmt::format("the outlier filters removed all {} fused points (reconstruct.turntable."
+                                            "outlier_sigma {}, radius_outlier_m {}, radius_min_neighbours {})",
+                                            fused->size(), o.outlier_sigma, o.radius_outlier_m, o.radius_min_neighbours));
   std::vector<Eigen::Vector3d> positions, normals;
   std::vector<double> red, green, blue, views, confidence;
   for (const auto index : kept) {

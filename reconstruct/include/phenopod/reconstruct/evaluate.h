@@ -37,7 +37,8 @@ struct AccuracyCompleteness {
   double plant_completeness = 0;  // and for stem/leaf gt points only
 };
 
-// The expected accuracy of a cloud exactly on a Poisson-sampled flat surface (header comment).
+// The expected accuracy of a cloud exactly on a Poisson-sampled flat surface (header comment);
+// 1 when the spacing is unknown (<= 0).
 double PerfectCloudAccuracy(double tolerance_m, double gt_spacing_m);
 
 // `gt_spacing_m` is the ground truth's sampling spacing (see the header comment).

@@ -32,11 +32,11 @@ struct TurntableOptions {
   int icp_iterations = 60;
   TurntableMotion icp_motion = TurntableMotion::kTurntable;
   double fusion_voxel_m = 0.002;    // the fused cloud's resolution
-  int outlier_neighbours = 16;      // statistical outlier removal: k
   // On the fused cloud the statistical filter takes more of the points pushed off a convex stem
   // than of those pushed into it, and the stem comes out 0.7 mm thin; the per-frame filter with a
   // radius count on the fused cloud fixes that but cost leaf count on held-out plants, so it is
   // not the default (docs/reconstruct-turntable.md).
+  int outlier_neighbours = 16;      // statistical outlier removal: k
   double outlier_sigma = 2.0;       //   the fused cloud's threshold in standard deviations (0 = off)
   double frame_outlier_sigma = 0.0; //   each frame's, before ICP and fusion (0 = off)
   double radius_outlier_m = 0.0;    // fused cloud: radius outlier removal's radius (0 = off)
