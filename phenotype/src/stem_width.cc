@@ -489,7 +489,10 @@ void DetectInBand(const cv::Mat& band_mask, int y0, int rows, const StemWidthOpt
     const double mu20 = m.mu20 / m.m00, mu02 = m.mu02 / m.m00, mu11 = m.mu11 / m.m00;
     const double common = std::sqrt(0.25 * (mu20 - mu02) * (mu20 - mu02) + mu11 * mu11);
     const double l1 = 0.5 * (mu20 + mu02) + common, l2 = 0.5 * (mu20 + mu02) - common;
-    if (!(l1 > 0)) continue;
+    if (!(l1 > 0)) {  // degenerate moments: a one-pixel line
+      drop("moments");
+      continue;
+    }
     const double eccentricity = std::sqrt(std::max(0.0, 1 - l2 / l1));
     record.eccentricity = eccentricity;
     const double major = 0.5 * std::atan2(2 * mu11, mu20 - mu02);  // from the image x axis
@@ -638,9 +641,11 @@ std::vector<Detection> DetectStems(const cv::Mat& window_gray, const StemWidthOp
     for (const double w : d.wp) valid += !std::isnan(w);
     if (valid < o.min_lines) {
       if (components) {
+        // Its pieces were logged "kept" one by one; the merged whole fails here.
         ComponentRecord r;
         r.box = d.box;
-        r.fate = "lines";
+        r.area = cv::countNonZero(d.hull);
+        r.fate = "merged_lines";
         components->push_back(r);
       }
       continue;
@@ -1232,12 +1237,11 @@ void RunStemWidth(const StemWidthRequest& request) {
     for (const Track& t : active) close_track(t);
     counts["merged_tracks"] += MergeTracks(&closed, o.track_merge_m);
     if (o.position_from_flow) camera_x = VisualTravel(closed, travel, fx, o);
+    std::vector<double> encoder_x(travel.size(), 0.0);  // the encoder's travel up to each frame
+    for (size_t f = 0; f < travel.size(); ++f) encoder_x[f] = (f ? encoder_x[f - 1] : 0.0) + travel[f];
     if (o.debug_tracks) {
-      double x = 0;
-      for (size_t f = 0; f < travel.size(); ++f) {
-        x += travel[f];
-        travel_csv += std::to_string(f) + "," + Num(x, 5) + "," + (camera_x.empty() ? "" : Num(camera_x[f], 5)) + "\n";
-      }
+      for (size_t f = 0; f < travel.size(); ++f)
+        travel_csv += std::to_string(f) + "," + Num(encoder_x[f], 5) + "," + (camera_x.empty() ? "" : Num(camera_x[f], 5)) + "\n";
     }
     for (const Track& t : closed)
       for (const int m : t.members) track_slope[m] = TrackSlope(t);
@@ -1245,8 +1249,7 @@ void RunStemWidth(const StemWidthRequest& request) {
     // debug.tracks: the LIDAR's own width of each stem, from the scans that see it abreast (its
     // beams cross the row nearly square on, so the 1 cm range noise hardly moves them along it):
     // the stem's place at the LIDAR's height, carried to each scan by the encoder's travel.
-    std::vector<double> encoder_x(travel.size(), 0.0);
-    for (size_t f = 0; f < travel.size(); ++f) encoder_x[f] = (f ? encoder_x[f - 1] : 0.0) + travel[f];
+    const double video_end_s = static_cast<double>(encoder_x.size() - 1) / cap.fps;
     auto encoder_at = [&](double ts) {
       const double p = std::clamp(ts * cap.fps, 0.0, static_cast<double>(encoder_x.size() - 1));
       const size_t f = static_cast<size_t>(p);
@@ -1268,8 +1271,10 @@ void RunStemWidth(const StemWidthRequest& request) {
       const double x0 = Median(place), h = Median(half);
       std::vector<double> extents;
       for (size_t i = 0; i < static_cast<size_t>(lidar.scans()); ++i) {
-        if (!lidar.fitted(i)) continue;
-        const double x = x0 - encoder_at(lidar.ScanTime(i));
+        // Outside the video the encoder position is clamped, frozen: no place for the stem.
+        const double ts = lidar.ScanTime(i);
+        if (!lidar.fitted(i) || ts < 0 || ts > video_end_s) continue;
+        const double x = x0 - encoder_at(ts);
         if (std::abs(x) > o.lidar_extent_abreast_m) continue;
         const double e = RunExtent(lidar.BandX(i), x, h + o.lidar_extent_gap_m, o.lidar_extent_gap_m);
         if (!std::isnan(e)) extents.push_back(1000 * e);

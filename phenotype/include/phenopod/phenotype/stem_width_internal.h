@@ -128,8 +128,10 @@ struct Detection {
 };
 
 // For debug.components (diagnosis of stems never detected): a component of the inverted mask
-// and the first filter that dropped it ("area", "side", "eccentricity", "tilt", "solidity",
-// "lines"; "kept"), with the measures computed up to that filter (NaN after it).
+// and the first filter that dropped it ("area", "side", "moments", "eccentricity", "tilt",
+// "solidity", "lines"; "kept"; "merged_lines" for a merged detection whose pieces were kept but
+// whose whole holds too few lines, with its hull's area), with the measures computed before that
+// filter (NaN otherwise; eccentricity and tilt are computed together).
 struct ComponentRecord {
   cv::Rect box;  // window coordinates
   int area = 0;
