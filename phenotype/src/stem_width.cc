@@ -99,6 +99,8 @@ void StemWidthOptions::Declare(OptionSet& s) {
   s.Add("position.from_flow", &position_from_flow, "correct the encoder's travel by the tracked stems' motion for positions along the row");
   s.Add("track.min_frames", &min_track_frames, "frames a track needs to count as a stem", AtLeast(1));
   s.Add("track.trim_fraction", &trim_fraction, "fraction trimmed from each end for a stem's robust mean", InRange(0.0, 0.45));
+  s.Add("track.width_smooth_fraction", &width_smooth_fraction,
+        "a stem's widths from this fraction of its frames whose line widths agree best (0: all frames)", InRange(0.0, 1.0));
   s.Add("debug.tracks", &debug_tracks, "also write debug_tracks.csv (each track's fate) and debug_stems.csv (stem of each track group)");
   s.Add("debug.components", &debug_components, "also write debug_components.csv (per frame, each component of the mask and the filter that dropped it)");
   s.Add("histogram_bin_mm", &histogram_bin_mm, "bin width of the per-plot histogram", GreaterThan(0.0));
@@ -677,6 +679,26 @@ double TrimmedMean(std::vector<double> v, double trim) {
   return n ? sum / static_cast<double>(n) : std::nan("");
 }
 
+double LineSpread(const std::vector<double>& wp) {
+  std::vector<double> v;
+  for (const double w : wp)
+    if (!std::isnan(w)) v.push_back(w);
+  if (v.size() < 2) return std::nan("");
+  const auto [lo, hi] = std::minmax_element(v.begin(), v.end());
+  return (*hi - *lo) / Median(v);
+}
+
+std::vector<size_t> LeastRagged(const std::vector<double>& spread, double fraction) {
+  std::vector<size_t> order(spread.size());
+  std::iota(order.begin(), order.end(), size_t{0});
+  auto key = [&](size_t i) { return std::isnan(spread[i]) ? std::numeric_limits<double>::infinity() : spread[i]; };
+  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return key(a) < key(b); });
+  if (fraction <= 0 || order.empty()) return order;
+  const size_t n = std::clamp<size_t>(static_cast<size_t>(std::ceil(fraction * static_cast<double>(order.size()))), 1, order.size());
+  order.resize(n);
+  return order;
+}
+
 double Median(std::vector<double> v) {
   if (v.empty()) return std::nan("");
   std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
@@ -715,6 +737,7 @@ struct Track {
   std::vector<int> members;                              // ids of the tracks merged into this one
   std::vector<LidarSupportFrame> support;                // per frame, with track.max_lidar_gap_m
   std::vector<double> leans;                             // per frame, du/dv in the image
+  std::vector<double> ragged;                            // per frame, spread of the line widths / median
 };
 
 // Where a track's stem should be in frame n: the line through its last few centres (a single
@@ -776,7 +799,8 @@ int MergeTracks(std::vector<Track>* tracks, double merge_m) {
     const Track& b = (*tracks)[bj];
     for (auto [dst, src] : {std::pair{&a.flow_mm, &b.flow_mm}, {&a.lidar_mm, &b.lidar_mm}, {&a.x_m, &b.x_m},
                             {&a.frames, &b.frames}, {&a.us, &b.us}, {&a.metres_per_frame, &b.metres_per_frame},
-                            {&a.k, &b.k}, {&a.wp, &b.wp}, {&a.distance, &b.distance}, {&a.leans, &b.leans}})
+                            {&a.k, &b.k}, {&a.wp, &b.wp}, {&a.distance, &b.distance}, {&a.leans, &b.leans},
+                            {&a.ragged, &b.ragged}})
       dst->insert(dst->end(), src->begin(), src->end());
     a.support.insert(a.support.end(), b.support.begin(), b.support.end());
     a.members.insert(a.members.end(), b.members.begin(), b.members.end());
@@ -951,7 +975,15 @@ void RunStemWidth(const StemWidthRequest& request) {
       Stem s;
       s.id = static_cast<int>(stems.size()) + 1;
       s.frames = static_cast<int>(t.flow_mm.size());
-      s.flow_mm = TrimmedMean(t.flow_mm, o.trim_fraction);
+      // A leaf in front only narrows a stem, and leaves the piece it cuts with a ragged line
+      // pattern: the widths come from the frames whose lines agree best.
+      const std::vector<size_t> run = LeastRagged(t.ragged, o.width_smooth_fraction);
+      auto in_run = [&](const std::vector<double>& v) {
+        std::vector<double> r;
+        for (const size_t i : run) r.push_back(v[i]);
+        return r;
+      };
+      s.flow_mm = TrimmedMean(in_run(t.flow_mm), o.trim_fraction);
       const double slope = TrackSlope(t);
       if (o.flow_from_track && slope > o.min_flow_px) {
         // The whole track's motion gives its depth far better than one frame's flow: a track
@@ -966,7 +998,7 @@ void RunStemWidth(const StemWidthRequest& request) {
         }
         std::vector<double> widths;
         for (size_t i = 0; i < t.k.size(); ++i) widths.push_back(1000 * t.k[i] * t.metres_per_frame[i] / slope * fx);
-        s.flow_mm = TrimmedMean(widths, o.trim_fraction);
+        s.flow_mm = TrimmedMean(in_run(widths), o.trim_fraction);
       }
       // A leaf at the row's depth (stem-like, or hanging in the row) moves like a stem, but it
       // hangs further off vertical than a stem stands (track.max_lean), or the LIDAR sees no
@@ -995,9 +1027,9 @@ void RunStemWidth(const StemWidthRequest& request) {
         // The stem's own depth: the row line's plus its returns' offset from the line.
         std::vector<double> widths;
         for (size_t i = 0; i < t.lidar_mm.size(); ++i) widths.push_back(t.lidar_mm[i] * (1 + centre.dy_m / t.distance[i]));
-        s.lidar_mm = TrimmedMean(widths, o.trim_fraction);
+        s.lidar_mm = TrimmedMean(in_run(widths), o.trim_fraction);
       } else {
-        s.lidar_mm = TrimmedMean(t.lidar_mm, o.trim_fraction);
+        s.lidar_mm = TrimmedMean(in_run(t.lidar_mm), o.trim_fraction);
       }
       if (!camera_x.empty()) {
         std::vector<double> x;
@@ -1161,7 +1193,7 @@ void RunStemWidth(const StemWidthRequest& request) {
         if (why.empty()) {
           if (assigned[d] < 0) {
             const double v0 = o.flow_from_track ? expected_vx : vx;
-            active.push_back(Track{next_track, u, v0, n, {}, {}, {}, {}, {}, {}, {}, {}, {}, {next_track}, {}, {}});
+            active.push_back(Track{next_track, u, v0, n, {}, {}, {}, {}, {}, {}, {}, {}, {}, {next_track}, {}, {}, {}});
             ++next_track;
             used.push_back(true);
             assigned[d] = static_cast<int>(active.size()) - 1;
@@ -1176,6 +1208,7 @@ void RunStemWidth(const StemWidthRequest& request) {
           tr.metres_per_frame.push_back(*speed / cap.fps);
           tr.k.push_back(k);
           tr.wp.push_back(det.wp_mean);
+          tr.ragged.push_back(LineSpread(det.wp));
           tr.distance.push_back(distance * surface);  // the axis's depth: what the centre's motion and offset scale with
           tr.lidar_mm.push_back(w_lidar);
           if (o.UsesLidarBand()) {

@@ -224,6 +224,17 @@ TEST_F(StemWidthFiles, BadCsvsNameFileAndLine) {
   EXPECT_TRUE(test::FailsWithInputError([&] { LidarDistances l(Path("m.csv"), o); }, Path("m.csv"), {"no LIDAR scan has"}));
 }
 
+TEST(StemWidthRobust, LeastRaggedFramesComeFirst) {
+  EXPECT_NEAR(LineSpread({40, 42, 41, 40}), 2.0 / 41, 1e-12);  // the median: the upper middle one
+  EXPECT_NEAR(LineSpread({40, std::nan(""), 20, 40}), 0.5, 1e-12);  // a leaf's slanted edge across two lines
+  EXPECT_TRUE(std::isnan(LineSpread({40, std::nan("")})));
+  const std::vector<double> spread = {0.3, std::nan(""), 0.05, 0.1};
+  EXPECT_EQ(LeastRagged(spread, 0.5), (std::vector<size_t>{2, 3}));
+  EXPECT_EQ(LeastRagged(spread, 0.0), (std::vector<size_t>{2, 3, 0, 1}));  // all, the line-less one last
+  EXPECT_EQ(LeastRagged(spread, 0.01).size(), 1u);
+  EXPECT_TRUE(LeastRagged({}, 0.5).empty());
+}
+
 TEST(StemWidthRobust, TrimmedMeanDropsTheTails) {
   EXPECT_NEAR(TrimmedMean({1, 2, 3, 4, 100}, 0.2), 3.0, 1e-12);
   EXPECT_NEAR(TrimmedMean({2, std::nan(""), 4}, 0.0), 3.0, 1e-12);

@@ -172,6 +172,10 @@ struct StemWidthOptions {
   // stems' own motion (wheel slip moves encoder positions by centimetres).
   bool position_from_flow = true;
   double trim_fraction = 0.2;       // each end, for a stem's robust mean over its frames
+  // A stem's widths are the trimmed means over this fraction of its frames whose line widths
+  // agree best ((max - min) / median of the lines): a leaf in front only narrows a stem, and the
+  // piece it leaves has a ragged line pattern (0: all frames, round 8; 0.5 measured in round 9).
+  double width_smooth_fraction = 0.5;
   double histogram_bin_mm = 2;
   bool debug_tracks = false;        // debug_tracks.csv / debug_stems.csv for scripts/diagnose-stem-width
   bool debug_components = false;    // debug_components.csv: every sizeable component's fate per frame (same script)

@@ -154,5 +154,9 @@ double TrimmedMean(std::vector<double> v, double trim);
 
 // The middle value (of an even count, the upper of the two middle ones); NaN when empty.
 double Median(std::vector<double> v);
+// (max - min) / median of a detection's line widths (NaN lines skipped; NaN under two lines).
+double LineSpread(const std::vector<double>& wp);
+// Indices of the ceil(fraction n) frames of least spread (NaN last; fraction 0: all, by spread).
+std::vector<size_t> LeastRagged(const std::vector<double>& spread, double fraction);
 
 }  // namespace phenopod::stemwidth
