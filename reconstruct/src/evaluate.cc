@@ -36,6 +36,10 @@ bool IsPlant(double label) {
 
 }  // namespace
 
+// Below this, a figure says more about the gt's sampling than about the cloud: warn. (A 1 mm
+// sampling reaches 0.95 at 1 mm and must not warn.)
+constexpr double kMinPerfectAccuracy = 0.9;
+
 double PerfectCloudAccuracy(double tolerance_m, double gt_spacing_m) {
   if (gt_spacing_m <= 0) return 1.0;
   const double r = std::max(1.0, tolerance_m / gt_spacing_m);
@@ -131,7 +135,7 @@ Json EvaluateReconstruction(const fs::path& work, const fs::path& gt_folder) {
   std::string capped;
   for (const auto& r : EvaluateCloud(cloud, gt, {0.001, 0.002, 0.005}, spacing)) {
     const double perfect = PerfectCloudAccuracy(r.tolerance_m, spacing);
-    if (perfect < 0.95) capped += fmt::format("{}{:g} mm ({:.2f})", capped.empty() ? "" : ", ", r.tolerance_m * 1000, perfect);
+    if (perfect < kMinPerfectAccuracy) capped += fmt::format("{}{:g} mm ({:.2f})", capped.empty() ? "" : ", ", r.tolerance_m * 1000, perfect);
     figures.push_back({{"tolerance_mm", r.tolerance_m * 1000}, {"accuracy", r.accuracy},
                        {"completeness", r.completeness}, {"plant_accuracy", r.plant_accuracy},
                        {"plant_completeness", r.plant_completeness}, {"perfect_accuracy", perfect}});
@@ -139,8 +143,8 @@ Json EvaluateReconstruction(const fs::path& work, const fs::path& gt_folder) {
   if (!capped.empty())
     spdlog::warn("{}: samples {:.2f} mm apart (median neighbour distance) are sparse for the tolerances {}: "
                  "a cloud exactly on a flat surface would score only about the figure in brackets, so accuracy "
-                 "there is mostly the sampling's; simulate with --set gt.point_spacing_m=0.001 for a ground truth that "
-                 "measures it", (gt_folder / "points.ply").string(), spacing * 1000, capped);
+                 "there is mostly the sampling's; simulate with a smaller gt.point_spacing_m "
+                 "(1 mm gives 0.95 at 1 mm) for a ground truth that measures it", (gt_folder / "points.ply").string(), spacing * 1000, capped);
   Json result = {{"format", "phenopod.reconstruct_evaluation"}, {"version", 1},
                  {"cloud_points", cloud.size()}, {"gt_points", gt.size()}, {"gt_spacing_m", spacing},
                  {"surface", figures}};

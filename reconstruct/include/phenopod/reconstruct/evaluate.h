@@ -15,7 +15,7 @@
 // the surface fails tolerance tau when D > max(s, tau), so its expected accuracy is
 // 1 - exp(-ln 2 max(1, tau / s)^2): 0.54 at tau 2 mm on the default 4 mm sampling (s ~1.9 mm),
 // 0.96 / 1.00 at 1 / 2 mm on a 1 mm sampling. Each figure reports it as `perfect_accuracy`, and
-// a warning names the tolerances where it is under 0.95: accuracy there measures mostly the
+// a warning names the tolerances where it is under 0.9: accuracy there measures mostly the
 // sampling, and the scan wants a denser ground truth (`simulate ... --set
 // gt.point_spacing_m=0.001`). It is a flat-surface figure: on curved parts (stems) nearby samples
 // around the curve help, and real clouds can score a few points above it (the pod sample: 0.56
