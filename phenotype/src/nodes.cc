@@ -228,11 +228,10 @@ std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const
   const auto shell = [&](double r) { return std::max((1 + o.node_radius_expansion) * r, r + o.node_min_shell_m); };
   const auto clusters = ClusterAlongAxis(Junctions(stem, pts, margin, shell), o.node_gap_m);
   struct Blade {
-    double z0, z1, angle, node_z;
-    size_t node;  // index in `nodes`, so a node moved below keeps its blades' node_z with it
+    double z0, z1, angle;
+    size_t node;  // index in `nodes`: its height is the node's, also after the node moves down
   };
   std::vector<Blade> shell_blades;
-  std::vector<bool> shell_seed(pts.position.size(), false);
   std::vector<int> shell_node_of(pts.position.size(), -1);  // the shell node a junction point seeds
   for (const auto& cluster : clusters) {
     if (static_cast<int>(cluster.size()) < o.node_min_points) continue;
@@ -248,15 +247,13 @@ std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const
     Frame(stem.TangentAt(node.z), &e1, &e2);
     for (const auto& group : SplitByAngle(cluster, o)) {
       node.leaves.push_back(BladeOf(group, e1, e2));
-      shell_blades.push_back({group.front().z, group.back().z, MeanAngle(group), node.z, nodes.size()});
+      Blade blade{group.front().z, group.back().z, MeanAngle(group), nodes.size()};
       for (const auto& j : group) {
-        shell_seed[j.point] = true;
         shell_node_of[j.point] = static_cast<int>(nodes.size());
+        blade.z0 = std::min(blade.z0, j.z);
+        blade.z1 = std::max(blade.z1, j.z);
       }
-      for (const auto& j : group) {
-        shell_blades.back().z0 = std::min(shell_blades.back().z0, j.z);
-        shell_blades.back().z1 = std::max(shell_blades.back().z1, j.z);
-      }
+      shell_blades.push_back(blade);
     }
     for (const auto& l : node.leaves)
       spdlog::debug("shell node z {:.4f}: blade of {} junction points", node.z, l.seeds.size());
@@ -341,8 +338,6 @@ std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const
       spdlog::debug("shell node z {:.4f}: its base line meets the stem at {:.4f}", nodes[n].z, z);
       nodes[n].z = z;
       nodes[n].position = stem.CentreAt(z);
-      for (auto& b : shell_blades)
-        if (b.node == n) b.node_z = z;
     }
     {
       for (const auto& group : groups) {
@@ -360,12 +355,14 @@ std::vector<Node> FindNodes(const StemModel& stem, const PlantPoints& pts, const
           // half the reach on the same side, a fragment of that blade; within the node gap on any
           // side, since the shell's blade direction at a sparse junction can be off).
           for (const auto& j : group)
-            if (shell_seed[j.point]) explained = true;
+            if (shell_node_of[j.point] >= 0) explained = true;
           z = ExtrapolatedHeight(group, pts, stem, o.node_reach_m);
-          for (const auto& b : shell_blades)
-            if ((std::abs(b.node_z - z) < 0.5 * o.node_reach_m && AngleBetween(b.angle, angle) < separation) ||
-                std::abs(b.node_z - z) < o.node_gap_m)
+          for (const auto& b : shell_blades) {
+            const double node_z = nodes[b.node].z;  // nodes only grow at the back in this loop
+            if ((std::abs(node_z - z) < 0.5 * o.node_reach_m && AngleBetween(b.angle, angle) < separation) ||
+                std::abs(node_z - z) < o.node_gap_m)
               explained = true;
+          }
         } else {
           for (const auto& b : shell_blades)
             if (b.z1 >= z0 - o.node_reach_m && b.z0 <= z1 + o.node_reach_m && AngleBetween(b.angle, angle) < separation) explained = true;
