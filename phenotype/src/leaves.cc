@@ -14,7 +14,6 @@
 #include <algorithm>
 #include <cmath>
 #include <queue>
-#include <unordered_set>
 
 #include "phenopod/core/labels.h"
 #include "pcl_cloud.h"
@@ -117,26 +116,29 @@ LeafRegions GrowLeaves(const StemModel& stem, const std::vector<Node>& nodes, co
   for (size_t li = 0; li < leaf.size(); ++li)
     if (seed_of[leaf[li]] >= 0) queue.push({0, 0.0, li, seed_of[leaf[li]], -1});
   std::vector<State> states;
-  std::vector<int> owner(leaf.size(), -1);
-  std::unordered_set<uint64_t> passed;  // (point, region) settled by a region passing through
-  const uint64_t regions_u = static_cast<uint64_t>(std::max(region_count, 1));
+  // The owner of leaf point li is out.region[leaf[li]] (-1: none yet).
+  auto owner = [&](size_t li) { return out.region[leaf[li]]; };
+  // (point, region) settled by a region passing through, one flag per pair: looked up for every
+  // neighbour another region owns, so a flat array rather than a hash set.
+  const size_t regions = static_cast<size_t>(std::max(region_count, 1));
+  std::vector<uint8_t> passed(pass ? leaf.size() * regions : 0, 0);
   auto settled = [&](size_t li, int region) {
-    return owner[li] == region || (owner[li] >= 0 && pass && passed.count(li * regions_u + static_cast<uint64_t>(region)) > 0);
+    const int own = owner(li);
+    return own == region || (own >= 0 && pass && passed[li * regions + static_cast<size_t>(region)] != 0);
   };
   while (!queue.empty()) {
     const Item item = queue.top();
     queue.pop();
-    const bool unowned = owner[item.li] < 0;  // first region here: it takes the point
+    const bool unowned = owner(item.li) < 0;  // first region here: it takes the point
     if (!unowned && (!pass || settled(item.li, item.region))) continue;
     const size_t i = leaf[item.li];
     const State* from = item.parent < 0 ? nullptr : &states[static_cast<size_t>(item.parent)];
     const double foreign = unowned || !from ? 0.0 : from->foreign + (item.d - from->d);
     if (unowned) {
-      owner[item.li] = item.region;
       out.region[i] = item.region;
       out.geodesic[i] = item.d;
     } else {
-      passed.insert(item.li * regions_u + static_cast<uint64_t>(item.region));
+      passed[item.li * regions + static_cast<size_t>(item.region)] = 1;
     }
     const long self = static_cast<long>(states.size());
     states.push_back({item.li, item.d, item.parent, foreign});
@@ -153,7 +155,7 @@ LeafRegions GrowLeaves(const StemModel& stem, const std::vector<Node>& nodes, co
         }
     for (int lj : neighbours[item.li]) {
       const size_t sj = static_cast<size_t>(lj);
-      if (pass ? settled(sj, item.region) : owner[sj] >= 0) continue;
+      if (pass ? settled(sj, item.region) : owner(sj) >= 0) continue;
       const size_t j = leaf[sj];
       if (out.whorl[j]) continue;
       if (std::abs(pts.normal[i].dot(pts.normal[j])) < cos_limit) continue;
