@@ -250,12 +250,21 @@ std::vector<double> RowBandX(const std::vector<double>& angle, const std::vector
   return BandOf(xs, ys, a, b, o, dy);
 }
 
-double NearestGap(const std::vector<double>& sorted_x, double x) {
-  double best = std::numeric_limits<double>::infinity();
+namespace {
+
+// The index of the value of `sorted_x` nearest to x (a tie goes to the larger); size() when empty.
+size_t NearestIndex(const std::vector<double>& sorted_x, double x) {
   const auto it = std::lower_bound(sorted_x.begin(), sorted_x.end(), x);
-  if (it != sorted_x.end()) best = *it - x;
-  if (it != sorted_x.begin()) best = std::min(best, x - *(it - 1));
-  return best;
+  size_t i = static_cast<size_t>(it - sorted_x.begin());
+  if (it != sorted_x.begin() && (it == sorted_x.end() || x - *(it - 1) < *it - x)) --i;
+  return i;
+}
+
+}  // namespace
+
+double NearestGap(const std::vector<double>& sorted_x, double x) {
+  const size_t i = NearestIndex(sorted_x, x);
+  return i == sorted_x.size() ? std::numeric_limits<double>::infinity() : std::abs(sorted_x[i] - x);
 }
 
 namespace {
@@ -315,12 +324,8 @@ LidarCentre CentreAtDepth(const std::vector<LidarSupportFrame>& frames, double l
 }  // namespace
 
 double RunExtent(const std::vector<double>& sorted_x, double x, double search_m, double max_gap_m) {
-  const auto it = std::lower_bound(sorted_x.begin(), sorted_x.end(), x);
-  size_t i = sorted_x.size();
-  if (it != sorted_x.end() && *it - x <= search_m) i = static_cast<size_t>(it - sorted_x.begin());
-  if (it != sorted_x.begin() && x - *(it - 1) <= search_m && (i == sorted_x.size() || x - *(it - 1) < sorted_x[i] - x))
-    i = static_cast<size_t>(it - sorted_x.begin()) - 1;
-  if (i == sorted_x.size()) return std::nan("");
+  const size_t i = NearestIndex(sorted_x, x);
+  if (i == sorted_x.size() || std::abs(sorted_x[i] - x) > search_m) return std::nan("");
   size_t lo = i, hi = i;
   while (lo > 0 && sorted_x[lo] - sorted_x[lo - 1] <= max_gap_m) --lo;
   while (hi + 1 < sorted_x.size() && sorted_x[hi + 1] - sorted_x[hi] <= max_gap_m) ++hi;
@@ -347,7 +352,10 @@ std::vector<size_t> KeepSpacedStems(const std::vector<SpacedStem>& stems, double
       const double dx = std::abs(stems[k].x_m - stems[i].x_m);
       const bool distinct =
           centred(stems[i]) && centred(stems[k]) && dx >= distinct_spacing && comparable(stems[i], stems[k]);
-      if (dx < min_spacing && !distinct) near = true;
+      if (dx < min_spacing && !distinct) {
+        near = true;
+        break;
+      }
     }
     if (!near) kept.push_back(i);
   }

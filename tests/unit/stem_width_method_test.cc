@@ -382,8 +382,7 @@ TEST(StemWidthForeground, LeanOfTheStemIsItsSlopeInTheImage) {
 
 TEST(StemWidthTracks, NeighbourStemsBothKeptPieceAndLeafBesideDropped) {
   StemWidthOptions o;
-  EXPECT_GT(o.distinct_spacing_m, 0);  // on by default with the frame-ratio condition (round 7)
-  o.distinct_spacing_m = 0.02;
+  ASSERT_GT(o.distinct_spacing_m, 0);  // on by default with the frame-ratio condition (round 7)
   const double centred = 0.5 * o.distinct_lidar_offset, off = 2 * o.distinct_lidar_offset;
   const double between = 0.5 * (o.distinct_spacing_m + o.min_spacing_m);  // read nearer than min_spacing
   auto keep = [&](const std::vector<SpacedStem>& s) {
@@ -407,7 +406,7 @@ TEST(StemWidthTracks, NeighbourStemsBothKeptPieceAndLeafBesideDropped) {
 
 TEST(StemWidthTracks, NeighbourStemsNeedComparableFrameCounts) {
   StemWidthOptions o;
-  o.distinct_spacing_m = 0.02;
+  ASSERT_GT(o.distinct_spacing_m, 0);  // the defaults, as the stage runs them
   ASSERT_GT(o.distinct_min_frame_ratio, 0);
   const double centred = 0.5 * o.distinct_lidar_offset;
   const double between = 0.5 * (o.distinct_spacing_m + o.min_spacing_m);
