@@ -1,5 +1,6 @@
 #include "phenopod/reconstruct/turntable.h"
 
+#include <pcl/common/io.h>
 #include <pcl/filters/radius_outlier_removal.h>
 #include <pcl/filters/statistical_outlier_removal.h>
 #include <pcl/filters/voxel_grid.h>
@@ -12,6 +13,7 @@
 #include <Eigen/Geometry>
 #include <Eigen/SVD>
 #include <algorithm>
+#include <numeric>
 #include <bit>
 #include <tuple>
 #include <cmath>
@@ -73,6 +75,24 @@ namespace {
 
 using Cloud = pcl::PointCloud<pcl::PointXYZRGBNormal>;
 using IcpCloud = pcl::PointCloud<pcl::PointNormal>;
+
+// PCL's statistical outlier removal as indices; every point when it is off (sigma 0) or the
+// cloud has too few points for k neighbours.
+template <typename Point>
+pcl::Indices StatisticalInliers(const typename pcl::PointCloud<Point>::ConstPtr& cloud, int k, double sigma) {
+  pcl::Indices kept;
+  if (sigma > 0 && cloud->size() > static_cast<size_t>(k) + 1) {
+    pcl::StatisticalOutlierRemoval<Point> sor;
+    sor.setInputCloud(cloud);
+    sor.setMeanK(k);
+    sor.setStddevMulThresh(sigma);
+    sor.filter(kept);
+  } else {
+    kept.resize(cloud->size());
+    std::iota(kept.begin(), kept.end(), 0);
+  }
+  return kept;
+}
 
 constexpr double kPi = 3.14159265358979323846;
 
@@ -187,13 +207,9 @@ TurntableResult FuseTurntable(const Scan& scan, const TurntableOptions& o) {
     // Within one frame the depth noise lies along the view ray, across a surface the camera sees
     // face-on, so the filter takes as many points from in front of the surface as from behind it;
     // on the fused cloud it takes more of the points pushed off a convex stem than into it.
-    if (o.frame_outlier_sigma > 0 && clouds[k]->size() > static_cast<size_t>(o.outlier_neighbours) + 1) {
-      pcl::StatisticalOutlierRemoval<pcl::PointXYZRGBNormal> sor;
-      sor.setInputCloud(clouds[k]);
-      sor.setMeanK(o.outlier_neighbours);
-      sor.setStddevMulThresh(o.frame_outlier_sigma);
+    if (o.frame_outlier_sigma > 0) {
       auto kept = std::make_shared<Cloud>();
-      sor.filter(*kept);
+      pcl::copyPointCloud(*clouds[k], StatisticalInliers<pcl::PointXYZRGBNormal>(clouds[k], o.outlier_neighbours, o.frame_outlier_sigma), *kept);
       clouds[k] = kept;
     }
     result.frames[k].capture = c.id;
@@ -287,15 +303,7 @@ TurntableResult FuseTurntable(const Scan& scan, const TurntableOptions& o) {
     const Eigen::Vector3d p = v.position / v.count;
     fused->push_back(pcl::PointXYZ(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z())));
   }
-  pcl::Indices kept(fused->size());
-  for (size_t i = 0; i < kept.size(); ++i) kept[i] = static_cast<pcl::index_t>(i);
-  if (o.outlier_sigma > 0 && fused->size() > static_cast<size_t>(o.outlier_neighbours) + 1) {
-    pcl::StatisticalOutlierRemoval<pcl::PointXYZ> sor;
-    sor.setInputCloud(fused);
-    sor.setMeanK(o.outlier_neighbours);
-    sor.setStddevMulThresh(o.outlier_sigma);
-    sor.filter(kept);
-  }
+  pcl::Indices kept = StatisticalInliers<pcl::PointXYZ>(fused, o.outlier_neighbours, o.outlier_sigma);
   // A radius well above the noise counts neighbours over the whole local surface, about as many
   // for a point pushed off the stem as for one pushed into it, and only isolated ones fail.
   if (o.radius_outlier_m > 0) {
