@@ -11,6 +11,7 @@
 #include <spdlog/spdlog.h>
 
 #include "phenopod/segment/crop.h"
+#include "phenopod/segment/crop_stage.h"
 #include "crop_regions.h"
 #include "crop_simd.h"
 
@@ -455,11 +456,7 @@ FrameResult ProcessFrame(Frame fr, Crop crop, const Eigen::Matrix4d& world_from_
       const int32_t b = runs.begin[k], e = runs.end[k];
       cut[c] |= static_cast<uint8_t>(b % w == 0 || (e - 1) % w == w - 1);
       double sum = area[c];
-      for (int32_t i = b; i < e; ++i) {
-        const Eigen::Vector3f p(fr.x[static_cast<size_t>(i)], fr.y[static_cast<size_t>(i)], fr.z[static_cast<size_t>(i)]);
-        const double denom = std::max(std::abs(static_cast<double>(p.dot(up))), 0.2 * p.norm());
-        sum += (p.z() / f_px) * (p.z() / f_px) * p.z() / denom;
-      }
+      for (int32_t i = b; i < e; ++i) sum += TopViewArea(fr, static_cast<size_t>(i), up, f_px);
       area[c] = sum;
     }
     for (size_t k = 0; k < runs.size(); ++k) {

@@ -228,19 +228,6 @@ __attribute__((target("avx2"))) void VoteAvx2(const VoteInto& t) {
   VoteScalar(rest);
 }
 
-}  // namespace
-
-double TopViewArea(const Frame& fr, size_t i, const Eigen::Vector3f& up_cam, double focal_px) {
-  // Horizontal area of the surface seen through the pixel (a level leaf): (z/f)^2 cos(alpha) /
-  // |ray . up| = (z/f)^2 z / |p . up|, the denominator bounded for grazing rays.
-  const Eigen::Vector3f p(fr.x[i], fr.y[i], fr.z[i]);
-  const double denom = std::max(std::abs(static_cast<double>(p.dot(up_cam))), 0.2 * p.norm());
-  const double s = p.z() / focal_px;
-  return s * s * p.z() / denom;
-}
-
-namespace {
-
 // TopViewArea of count points (camera frame, SoA), four at a time with AVX2: the same float
 // and double operations in the same order (Eigen's dot and norm of a 3-vector sum as
 // a + (b + c)), so the same terms. The scalar calls were ~3.5 % of a green-bean frame (perf).

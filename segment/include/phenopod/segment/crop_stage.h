@@ -13,6 +13,8 @@
 // `segment crop-evaluate` compares those with a simulated scan's gt/; `segment crop-bench`
 // times our neighbourhood search against PCL's kd-tree on the same frames.
 
+#include <algorithm>
+#include <cmath>
 #include <filesystem>
 #include <string>
 #include <vector>
@@ -84,8 +86,15 @@ struct TrackSummary {
 };
 TrackSummary ConfirmAcrossFrames(std::vector<PassFrame>& pass, Crop crop, const PinholeIntrinsics& intrinsics,
                                  const CropOptions& options);
-// The horizontal (top-view) area of the surface seen through pixel i, m2.
-double TopViewArea(const Frame& frame, size_t i, const Eigen::Vector3f& up_camera, double focal_px);
+// The horizontal (top-view) area of the surface seen through pixel i, m2: (z/f)^2 cos(alpha) /
+// |ray . up| = (z/f)^2 z / |p . up| for a level leaf, the denominator bounded for grazing rays.
+// Inline: the broccoli area test calls it for every crop pixel of every frame.
+inline double TopViewArea(const Frame& frame, size_t i, const Eigen::Vector3f& up_camera, double focal_px) {
+  const Eigen::Vector3f p(frame.x[i], frame.y[i], frame.z[i]);
+  const double denom = std::max(std::abs(static_cast<double>(p.dot(up_camera))), 0.2 * p.norm());
+  const double s = p.z() / focal_px;
+  return s * s * p.z() / denom;
+}
 
 struct EvaluateRequest {
   std::filesystem::path work;
